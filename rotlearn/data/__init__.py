@@ -1,0 +1,10 @@
+"""Data modules, registered under the options of the ``data`` config group.
+
+Every data module yields batches as dicts with ``"input"`` (B, *input_shape) and ``"target"``
+(B, 3, 3) rotation matrices; test batches may add ``"corrupted"`` (B,) bool for the OOD study.
+Data modules know nothing of representations.
+"""
+from rotlearn.data.base import DATAMODULES, RotationDataModule, build_datamodule
+from rotlearn.data import synthetic  # noqa: F401  (registers "synthetic")
+
+__all__ = ["DATAMODULES", "RotationDataModule", "build_datamodule"]

@@ -1,0 +1,84 @@
+"""The data module registry, the base class and shared helpers."""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+import lightning as L
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from rotlearn.registry import Registry
+
+DATAMODULES: Registry["RotationDataModule"] = Registry("data module")
+
+
+class RotationDataModule(L.LightningDataModule):
+    """Base class of rotlearn's data modules.
+
+    Subclasses set ``input_shape`` (the shape of one sample's ``"input"``, e.g. ``(100, 6)`` points or
+    ``(6, 224, 224)`` image pairs), which the network is built from.
+    """
+
+    input_shape: tuple[int, ...]
+
+    @property
+    def name(self) -> str:
+        return type(self).registry_name  # type: ignore[attr-defined]
+
+
+def build_datamodule(name: str, **kwargs: Any) -> RotationDataModule:
+    """Build the data module registered as ``name`` with its config keys as ``kwargs``."""
+    return DATAMODULES.build(name, **kwargs)
+
+
+class TensorDictDataset(Dataset):
+    """A map-style dataset over equally long tensors: item ``i`` is ``{key: tensor[i]}``."""
+
+    def __init__(self, **tensors: torch.Tensor):
+        lengths = {k: len(v) for k, v in tensors.items()}
+        if len(set(lengths.values())) != 1:
+            raise ValueError(f"tensors of different lengths: {lengths}")
+        self.tensors = tensors
+
+    def __len__(self) -> int:
+        return len(next(iter(self.tensors.values())))
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return {k: v[i] for k, v in self.tensors.items()}
+
+
+def stream_generator(*keys: int) -> torch.Generator:
+    """A CPU ``torch.Generator`` seeded from a tuple of integers (seed, stream, epoch, rank, ...).
+
+    Distinct tuples give statistically independent streams (numpy's SeedSequence hashing).
+    """
+    state = np.random.SeedSequence([int(k) for k in keys]).generate_state(2, dtype=np.uint32)
+    return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+
+
+def check_positive_int(key: str, value: Any) -> int:
+    """``value`` as an int > 0, or ``ValueError`` naming the config key ``key``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value <= 0:
+        raise ValueError(f"{key} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def check_range(key: str, value: Any, low: float, high: float, low_open: bool = False, high_open: bool = False) -> float:
+    """``value`` as a float inside the given interval, or ``ValueError`` naming ``key`` and the interval."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key} must be a number, got {value!r}") from None
+    lo_ok = v > low if low_open else v >= low
+    hi_ok = v < high if high_open else v <= high
+    if not (np.isfinite(v) and lo_ok and hi_ok):
+        interval = f"{'(' if low_open else '['}{low}, {high}{')' if high_open else ']'}"
+        raise ValueError(f"{key} must be in {interval}, got {value!r}")
+    return v
+
+
+def check_choice(key: str, value: Any, allowed: Sequence[Any]) -> Any:
+    if value not in allowed:
+        raise ValueError(f"{key}={value!r} is not valid; allowed: {', '.join(map(str, allowed))}")
+    return value

@@ -1,0 +1,128 @@
+"""Synthetic Wahba problems (NOTES.md section 4.1).
+
+A sample is a rotation ``R`` and ``n`` correspondences ``v_i = R u_i + eps_i``, ``u_i`` unit vectors
+(normalised Gaussians), ``eps_i ~ N(0, sigma^2 I)``; the input is the two clouds side by side,
+``(n, 6) = [u_i, v_i]``. Rotations: axis uniform, angle ``U[0, phi_max)``.
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+from torch.utils.data import DataLoader, IterableDataset
+
+from rotlearn.data.base import (
+    DATAMODULES,
+    RotationDataModule,
+    TensorDictDataset,
+    check_positive_int,
+    check_range,
+    stream_generator,
+)
+from rotlearn.so3 import normalize, random_rotmat_bounded
+
+TRAIN_STREAM, VAL_STREAM, TEST_STREAM = 0, 1, 2
+
+
+def make_wahba_problems(n_rotations: int, n_matches: int, phi_max_deg: float, sigma: float | tuple[float, float],
+                        generator: torch.Generator, dtype: torch.dtype = torch.float32) -> dict[str, torch.Tensor]:
+    """Draw ``n_rotations`` Wahba problems at once.
+
+    ``sigma`` is a noise level or a range ``(lo, hi)`` from which each problem draws its own level
+    log-uniformly (0 in a range is not allowed).
+    Returns: ``{"input": (n_rotations, n_matches, 6), "target": (n_rotations, 3, 3), "sigma": (n_rotations,)}``.
+    """
+    R = random_rotmat_bounded(n_rotations, phi_max_deg, generator=generator, dtype=dtype)
+    u = normalize(torch.randn(n_rotations, n_matches, 3, generator=generator, dtype=dtype))
+    if isinstance(sigma, (tuple, list)):
+        lo, hi = math.log(sigma[0]), math.log(sigma[1])
+        sig = torch.exp(lo + (hi - lo) * torch.rand(n_rotations, generator=generator, dtype=dtype))
+    else:
+        sig = torch.full((n_rotations,), float(sigma), dtype=dtype)
+    v = u @ R.mT + sig[:, None, None] * torch.randn(n_rotations, n_matches, 3, generator=generator, dtype=dtype)
+    return {"input": torch.cat([u, v], -1), "target": R, "sigma": sig}
+
+
+class _EpochStream(IterableDataset):
+    """Yields the pre-batched training problems of one epoch, drawn afresh for every epoch.
+
+    The draw depends only on (seed, epoch, rank), so a resumed or repeated run sees the same data.
+    """
+
+    def __init__(self, module: "WahbaDataModule"):
+        self.module = module
+        self._epochs_started = 0
+
+    def __len__(self) -> int:
+        return self.module.batches_per_epoch
+
+    def __iter__(self):
+        m = self.module
+        trainer = m.trainer
+        epoch = trainer.current_epoch if trainer is not None else self._epochs_started
+        rank = trainer.global_rank if trainer is not None else 0
+        self._epochs_started += 1
+        g = stream_generator(m.seed, TRAIN_STREAM, epoch, rank)
+        n = m.rotations_per_batch
+        data = make_wahba_problems(n * m.batches_per_epoch, m.matches_per_rotation, m.phi_max, m.sigma, g)
+        for b in range(m.batches_per_epoch):
+            yield {k: v[b * n:(b + 1) * n] for k, v in data.items()}
+
+
+@DATAMODULES.register("synthetic")
+class WahbaDataModule(RotationDataModule):
+    """Dynamic synthetic Wahba data: fresh training problems every epoch, fixed val and test sets.
+
+    Args:
+        phi_max: maximum rotation angle in degrees, in (0, 180].
+        sigma: noise standard deviation (>= 0), or a range ``[lo, hi]`` (0 < lo <= hi) drawn per problem
+            log-uniformly, so that uncertainty varies across samples.
+        rotations_per_batch, matches_per_rotation, batches_per_epoch: the training epoch's shape
+            (paper: 100, 100, 5).
+        n_val, n_test: sizes of the fixed validation and test sets (paper's test set: 100).
+        eval_batch_size: batch size for validation and test.
+        seed: the seed every stream is derived from.
+    """
+
+    def __init__(self, phi_max: float = 180.0, sigma: float | list[float] = 0.01, rotations_per_batch: int = 100,
+                 matches_per_rotation: int = 100, batches_per_epoch: int = 5, n_val: int = 100, n_test: int = 100,
+                 eval_batch_size: int = 100, seed: int = 0):
+        super().__init__()
+        self.phi_max = check_range("data.phi_max", phi_max, 0.0, 180.0, low_open=True)
+        if isinstance(sigma, (list, tuple)) or hasattr(sigma, "__len__"):
+            sigma = list(sigma)
+            if len(sigma) != 2:
+                raise ValueError(f"data.sigma as a range must be [lo, hi], got {sigma!r}")
+            lo = check_range("data.sigma[0]", sigma[0], 0.0, float("inf"), low_open=True)
+            hi = check_range("data.sigma[1]", sigma[1], lo, float("inf"))
+            self.sigma: float | tuple[float, float] = (lo, hi)
+        else:
+            self.sigma = check_range("data.sigma", sigma, 0.0, float("inf"))
+        self.rotations_per_batch = check_positive_int("data.rotations_per_batch", rotations_per_batch)
+        self.matches_per_rotation = check_positive_int("data.matches_per_rotation", matches_per_rotation)
+        self.batches_per_epoch = check_positive_int("data.batches_per_epoch", batches_per_epoch)
+        self.n_val = check_positive_int("data.n_val", n_val)
+        self.n_test = check_positive_int("data.n_test", n_test)
+        self.eval_batch_size = check_positive_int("data.eval_batch_size", eval_batch_size)
+        self.seed = int(seed)
+        self.input_shape = (self.matches_per_rotation, 6)
+        self._val: TensorDictDataset | None = None
+        self._test: TensorDictDataset | None = None
+
+    def _fixed_set(self, stream: int, n: int) -> TensorDictDataset:
+        g = stream_generator(self.seed, stream)
+        return TensorDictDataset(**make_wahba_problems(n, self.matches_per_rotation, self.phi_max, self.sigma, g))
+
+    def setup(self, stage: str | None = None) -> None:
+        if self._val is None:
+            self._val = self._fixed_set(VAL_STREAM, self.n_val)
+            self._test = self._fixed_set(TEST_STREAM, self.n_test)
+
+    def train_dataloader(self) -> DataLoader:
+        return DataLoader(_EpochStream(self), batch_size=None)
+
+    def val_dataloader(self) -> DataLoader:
+        return DataLoader(self._val, batch_size=self.eval_batch_size, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        return DataLoader(self._test, batch_size=self.eval_batch_size, shuffle=False)

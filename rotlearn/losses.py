@@ -1,0 +1,53 @@
+"""Training losses, one value per sample (NOTES.md section 2).
+
+A loss is called as ``loss(pred, target)`` with a ``RotationPrediction`` (the network output read
+through its representation) and the target rotation matrices (B, 3, 3); it returns (B,).
+"""
+from __future__ import annotations
+
+import torch
+
+from rotlearn.registry import Registry
+from rotlearn.predictions import RotationPrediction
+from rotlearn.so3 import angular_distance, chordal_distance_sq, quat_distance, rotmat_to_unitquat
+
+LOSSES: Registry["RotationLoss"] = Registry("loss")
+
+
+class RotationLoss:
+    """Base class: ``__call__(pred, target) -> (B,)`` per-sample loss."""
+
+    #: True when the loss needs a representation with a belief (``rep.has_belief``).
+    needs_belief: bool = False
+
+    def __call__(self, pred: RotationPrediction, target: torch.Tensor) -> torch.Tensor:
+        raise NotImplementedError
+
+
+@LOSSES.register("chordal")
+class ChordalLoss(RotationLoss):
+    """``|R - R_gt|_F^2`` (the loss of every experiment of the paper)."""
+
+    def __call__(self, pred, target):
+        return chordal_distance_sq(pred.rotmat, target)
+
+
+@LOSSES.register("quat")
+class QuaternionLoss(RotationLoss):
+    """``d_quat(q, q_gt)^2 = min(|q - q_gt|, |q + q_gt|)^2``."""
+
+    def __call__(self, pred, target):
+        return quat_distance(pred.unitquat, rotmat_to_unitquat(target)) ** 2
+
+
+@LOSSES.register("angular")
+class AngularLoss(RotationLoss):
+    """``d_ang(R, R_gt)^2``, the squared geodesic angle in radians."""
+
+    def __call__(self, pred, target):
+        return angular_distance(pred.rotmat, target) ** 2
+
+
+def build_loss(name: str, **kwargs) -> RotationLoss:
+    """Build the loss registered as ``name`` (chordal, quat, angular, ...)."""
+    return LOSSES.build(name, **kwargs)

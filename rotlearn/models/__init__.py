@@ -1,0 +1,5 @@
+"""Networks, registered under the options of the ``model`` config group."""
+from rotlearn.models.registry import MODELS, build_model
+from rotlearn.models import pointnet  # noqa: F401  (registers "pointnet")
+
+__all__ = ["MODELS", "build_model"]

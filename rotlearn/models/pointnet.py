@@ -1,0 +1,49 @@
+"""The PointNet-like network of the paper's point-cloud experiments (NOTES.md section 4.1)."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from rotlearn.models.registry import MODELS
+
+
+@MODELS.register("pointnet")
+class PointNet(nn.Module):
+    """Shared per-point MLP, global max-pool, MLP head.
+
+    Input: (B, N, in_channels) points (for Wahba: the two clouds side by side, 6 channels).
+    Output: (B, out_dim). The per-point layers are ``nn.Linear`` on the channel dimension, which is
+    the same function as the paper's 1x1 ``Conv1d`` but runs as one matrix product.
+
+    Args:
+        in_channels: channels per point.
+        out_dim: outputs (the representation's number of parameters).
+        point_channels: widths of the per-point layers (paper: 64, 128, 1024).
+        head_channels: widths of the hidden head layers (paper: 256, 128).
+    """
+
+    def __init__(self, out_dim: int, in_channels: int = 6, point_channels=(64, 128, 1024), head_channels=(256, 128)):
+        super().__init__()
+        if in_channels <= 0 or out_dim <= 0:
+            raise ValueError(f"PointNet needs in_channels > 0 and out_dim > 0, got {in_channels}, {out_dim}")
+        layers: list[nn.Module] = []
+        width = in_channels
+        for i, c in enumerate(point_channels):
+            layers.append(nn.Linear(width, c))
+            if i < len(point_channels) - 1:
+                layers.append(nn.PReLU())
+            width = c
+        self.point_mlp = nn.Sequential(*layers)
+        head: list[nn.Module] = []
+        for c in head_channels:
+            head += [nn.Linear(width, c), nn.PReLU()]
+            width = c
+        head.append(nn.Linear(width, out_dim))
+        self.head = nn.Sequential(*head)
+        self.in_channels = in_channels
+
+    def forward(self, points: torch.Tensor) -> torch.Tensor:
+        if points.ndim != 3 or points.shape[-1] != self.in_channels:
+            raise ValueError(f"PointNet expects (B, N, {self.in_channels}) points, got {tuple(points.shape)}")
+        features = self.point_mlp(points).amax(dim=1)
+        return self.head(features)

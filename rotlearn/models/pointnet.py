@@ -16,16 +16,17 @@ class PointNet(nn.Module):
     the same function as the paper's 1x1 ``Conv1d`` but runs as one matrix product.
 
     Args:
-        in_channels: channels per point.
         out_dim: outputs (the representation's number of parameters).
+        input_shape: the shape of one sample, ``(N, in_channels)`` (from the data module).
         point_channels: widths of the per-point layers (paper: 64, 128, 1024).
         head_channels: widths of the hidden head layers (paper: 256, 128).
     """
 
-    def __init__(self, out_dim: int, in_channels: int = 6, point_channels=(64, 128, 1024), head_channels=(256, 128)):
+    def __init__(self, out_dim: int, input_shape: tuple[int, ...], point_channels=(64, 128, 1024), head_channels=(256, 128)):
         super().__init__()
-        if in_channels <= 0 or out_dim <= 0:
-            raise ValueError(f"PointNet needs in_channels > 0 and out_dim > 0, got {in_channels}, {out_dim}")
+        if len(input_shape) != 2:
+            raise ValueError(f"PointNet needs point data of shape (N, channels), got input_shape {tuple(input_shape)}")
+        in_channels = int(input_shape[-1])
         layers: list[nn.Module] = []
         width = in_channels
         for i, c in enumerate(point_channels):

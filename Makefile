@@ -1,0 +1,36 @@
+# rotlearn: `make train` and `make test` work on a fresh clone (they create .venv with pip).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: install train test test-slow test-all bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+install: $(STAMP)
+
+# The default experiment (rep=A on synthetic Wahba data); pass overrides with ARGS="rep=6D seed=1".
+train: install
+	$(PY) train.py $(ARGS)
+
+# The fast test suite (slow tests excluded).
+test: install
+	$(PY) -m pytest -q -m "not slow" $(PYTEST_ARGS)
+
+# Tests marked slow only.
+test-slow: install
+	$(PY) -m pytest -q -m slow $(PYTEST_ARGS)
+
+test-all: install
+	$(PY) -m pytest -q $(PYTEST_ARGS)
+
+bench: install
+	$(PY) scripts/bench.py $(ARGS)
+
+clean:
+	rm -rf $(VENV) .pytest_cache

@@ -1,0 +1,5 @@
+# @package _global_
+# Overfit a single training batch.
+trainer:
+  overfit_batches: 1
+  max_epochs: 50

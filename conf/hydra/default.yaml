@@ -1,0 +1,8 @@
+# Run directories: outputs/<task_name>/runs/<time>_<rep>_<data> and outputs/<task_name>/multiruns/<time>/<job num>.
+run:
+  dir: outputs/${task_name}/runs/${now:%Y-%m-%d_%H-%M-%S}_${rep.name}_${data.name}
+sweep:
+  dir: outputs/${task_name}/multiruns/${now:%Y-%m-%d_%H-%M-%S}
+  subdir: ${hydra.job.num}_${rep.name}_seed${seed}
+job:
+  chdir: false

@@ -1,0 +1,1 @@
+# No experiment logger (metrics.json, history.csv and checkpoints are still written).

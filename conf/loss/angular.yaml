@@ -1,0 +1,2 @@
+# Squared geodesic angle (radians).
+name: angular

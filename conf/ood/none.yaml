@@ -1,0 +1,2 @@
+# No OOD rejection.
+name: none

@@ -1,0 +1,3 @@
+# Euler angles (radians); lowercase axes are extrinsic, uppercase intrinsic (scipy naming).
+name: euler
+convention: ZYX

@@ -1,0 +1,2 @@
+# Unit quaternion: a normalised 4-vector.
+name: quat

@@ -1,0 +1,2 @@
+# Rotation vector (axis-angle) through the exponential map.
+name: rotvec

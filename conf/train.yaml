@@ -1,0 +1,32 @@
+# rotlearn's primary config: `python train.py [overrides]`.
+# The order of the defaults list decides what overrides what: experiment and debug come last.
+defaults:
+  - _self_
+  - data: synthetic
+  - model: pointnet
+  - rep: A
+  - loss: chordal
+  - ood: none
+  - trainer: default
+  - logger: tensorboard
+  - callbacks: default
+  - paths: default
+  - hydra: default
+  - experiment: null
+  - debug: null
+
+# Names the output folder: outputs/<task_name>/...
+task_name: train
+seed: 0
+optim:
+  name: adam            # adam | adamw | sgd
+  lr: 5.0e-4
+  # [lo, hi]: draw the learning rate log-uniformly from this range, per seed (overrides optim.lr).
+  lr_range: null
+  weight_decay: 0.0
+# Resume: a checkpoint path, or `last` for <run dir>/checkpoints/last.ckpt.
+ckpt_path: null
+# Evaluate the final model on the test set after training.
+test: true
+# Metric that train.py returns to a sweeper (e.g. Optuna).
+optimized_metric: val/err_mean_deg

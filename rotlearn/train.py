@@ -1,0 +1,152 @@
+"""``train(cfg)``: one training run from a composed config (what ``train.py`` and the tests call)."""
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+import torch
+from hydra.utils import instantiate
+from omegaconf import DictConfig, OmegaConf
+
+from rotlearn.data import build_datamodule
+from rotlearn.module import RotationModule
+
+log = logging.getLogger(__name__)
+
+
+def options(node: DictConfig) -> dict[str, Any]:
+    """A config group node as constructor kwargs: everything but its ``name``."""
+    kwargs = OmegaConf.to_container(node, resolve=True)
+    kwargs.pop("name", None)
+    return kwargs
+
+
+def resolve_lr(cfg: DictConfig) -> float:
+    """The learning rate: ``optim.lr``, or drawn log-uniformly from ``optim.lr_range`` by ``seed``.
+
+    The draw depends on the seed only, so the same seed gives every representation the same rate
+    (paired comparisons in a sweep).
+    """
+    lr_range = cfg.optim.get("lr_range")
+    if lr_range is None:
+        lr = float(cfg.optim.lr)
+        if not lr > 0:
+            raise ValueError(f"optim.lr must be > 0, got {cfg.optim.lr!r}")
+        return lr
+    if len(lr_range) != 2 or not 0 < float(lr_range[0]) <= float(lr_range[1]):
+        raise ValueError(f"optim.lr_range must be [lo, hi] with 0 < lo <= hi, got {list(lr_range)!r}")
+    lo, hi = math.log(float(lr_range[0])), math.log(float(lr_range[1]))
+    u = np.random.default_rng([int(cfg.seed), 0x1A]).uniform()
+    return float(math.exp(lo + (hi - lo) * u))
+
+
+def check_config(cfg: DictConfig) -> None:
+    """Fail before any work on values that no component checks itself."""
+    if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or cfg.seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {cfg.seed!r}")
+    max_epochs = cfg.trainer.get("max_epochs")
+    if max_epochs is not None and (not isinstance(max_epochs, int) or max_epochs < -1 or max_epochs == 0):
+        raise ValueError(f"trainer.max_epochs must be a positive integer (or -1), got {max_epochs!r}")
+
+
+def build_module(cfg: DictConfig, input_shape: tuple[int, ...], lr: float) -> RotationModule:
+    """The LightningModule of a config, for a data module with samples of ``input_shape``."""
+    return RotationModule(
+        rep=cfg.rep.name, rep_kwargs=options(cfg.rep), model=cfg.model.name, model_kwargs=options(cfg.model),
+        input_shape=tuple(input_shape), loss=cfg.loss.name, loss_kwargs=options(cfg.loss),
+        optimizer=cfg.optim.name, lr=lr, weight_decay=float(cfg.optim.weight_decay),
+    )
+
+
+def build_trainer(cfg: DictConfig) -> L.Trainer:
+    callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c and "_target_" in c]
+    logger = instantiate(cfg.logger) if cfg.get("logger") and "_target_" in cfg.logger else False
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
+
+
+def resolve_ckpt_path(cfg: DictConfig) -> str | None:
+    ckpt = cfg.get("ckpt_path")
+    if ckpt is None:
+        return None
+    if ckpt == "last":
+        path = Path(cfg.paths.output_dir) / "checkpoints" / "last.ckpt"
+        if not path.exists():
+            raise FileNotFoundError(f"ckpt_path=last but {path} does not exist (set hydra.run.dir to the run to resume)")
+        return str(path)
+    if not Path(ckpt).exists():
+        raise FileNotFoundError(f"ckpt_path={ckpt!r} does not exist")
+    return str(ckpt)
+
+
+def write_json(path: Path, obj: dict[str, Any]) -> None:
+    """Write ``obj`` as JSON atomically (write to a temporary file, then rename)."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    tmp.replace(path)
+
+
+def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Train (and test) one model. Returns ``(metrics, objects)``; writes metrics.json and config.yaml.
+
+    ``metrics`` is what metrics.json holds; ``objects`` has the ``datamodule``, ``module`` and ``trainer``.
+    """
+    check_config(cfg)
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg, resolve=True))
+    L.seed_everything(cfg.seed, workers=True, verbose=False)
+    lr = resolve_lr(cfg)
+    ckpt_path = resolve_ckpt_path(cfg)
+
+    datamodule = build_datamodule(cfg.data.name, **options(cfg.data))
+    module = build_module(cfg, datamodule.input_shape, lr)
+    trainer = build_trainer(cfg)
+    log.info("rep=%s data=%s model=%s loss=%s lr=%.3g seed=%d -> %s", cfg.rep.name, cfg.data.name, cfg.model.name,
+             cfg.loss.name, lr, cfg.seed, out_dir)
+
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+    train_time = time.perf_counter() - start
+
+    metrics: dict[str, Any] = {
+        "rep": cfg.rep.name, "data": cfg.data.name, "model": cfg.model.name, "loss": cfg.loss.name,
+        "seed": int(cfg.seed), "lr": lr, "epochs": int(trainer.current_epoch), "train_time_s": round(train_time, 3),
+        "run_dir": str(out_dir),
+    }
+    history = out_dir / "history.csv"
+    if history.exists():
+        import csv
+
+        times = [float(r["epoch_time_s"]) for r in csv.DictReader(history.open())]
+        if times:
+            metrics["epoch_time_s_median"] = float(np.median(times))
+    for key, value in trainer.callback_metrics.items():
+        if key.startswith("val/"):
+            metrics[key] = float(value)
+    if cfg.get("test"):
+        trainer.test(module, datamodule=datamodule, verbose=False)
+        metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith("test/")})
+        if trainer.is_global_zero and "err_deg" in module.test_outputs:
+            np.savetxt(out_dir / "test_errors_deg.csv", module.test_outputs["err_deg"].numpy(), fmt="%.6f",
+                       header="err_deg", comments="")
+    if trainer.is_global_zero:
+        write_json(out_dir / "metrics.json", metrics)
+    return metrics, {"datamodule": datamodule, "module": module, "trainer": trainer}
+
+
+def format_summary(metrics: dict[str, Any]) -> str:
+    """One human-readable line per result: the test (or validation) error and the run directory."""
+    split = "test" if "test/err_mean_deg" in metrics else "val"
+    parts = [f"rep={metrics['rep']} data={metrics['data']} seed={metrics['seed']} lr={metrics['lr']:.3g}"]
+    if f"{split}/err_mean_deg" in metrics:
+        parts.append(f"{split} error: mean {metrics[f'{split}/err_mean_deg']:.3f} deg, "
+                     f"median {metrics[f'{split}/err_median_deg']:.3f} deg")
+    if "epoch_time_s_median" in metrics:
+        parts.append(f"{metrics['epoch_time_s_median']:.3f} s/epoch")
+    return "\n".join(["  ".join(parts), f"run directory: {metrics['run_dir']}"])

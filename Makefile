@@ -22,9 +22,9 @@ train: install
 test: install
 	$(PY) -m pytest -q -m "not slow" $(PYTEST_ARGS)
 
-# Tests marked slow only.
+# Tests marked slow only (pytest's exit 5, "no tests collected", is not a failure here).
 test-slow: install
-	$(PY) -m pytest -q -m slow $(PYTEST_ARGS)
+	$(PY) -m pytest -q -m slow $(PYTEST_ARGS) || [ $$? -eq 5 ]
 
 test-all: install
 	$(PY) -m pytest -q $(PYTEST_ARGS)

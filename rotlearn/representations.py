@@ -19,7 +19,6 @@ from rotlearn.so3 import (
     rotmat_to_unitquat,
     rotvec_to_rotmat,
     sixd_to_rotmat,
-    special_procrustes,
     standardize_quat,
     symmat_eigvals,
     symmat_to_theta,
@@ -27,6 +26,7 @@ from rotlearn.so3 import (
     unitquat_to_rotmat,
     unitquat_to_symmat,
 )
+from rotlearn.so3.procrustes import special_procrustes_qcqp
 from rotlearn.so3.qcqp import DEFAULT_GAP_EPS_REL, symmat_min_eigvec
 
 REPRESENTATIONS: Registry["Representation"] = Registry("representation")
@@ -100,13 +100,18 @@ class SixD(Representation):
 
 @REPRESENTATIONS.register("svd9")
 class SVD9(Representation):
-    """A 3x3 matrix (row-major) projected to the closest rotation by SVD (Levinson et al. 2020)."""
+    """A 3x3 matrix (row-major) projected to the closest rotation (Levinson et al. 2020).
+
+    The projection is the SVD's ``U diag(1, 1, det(U V^T)) V^T``, computed as the equivalent 4x4
+    eigenproblem of Davenport's q-method through the A layer, whose gradient stays finite where
+    singular values repeat (``rotlearn.so3.procrustes``).
+    """
 
     n_params = 9
 
     def to_rotmat(self, x: torch.Tensor) -> torch.Tensor:
         self._check(x)
-        return special_procrustes(x.unflatten(-1, (3, 3)))
+        return special_procrustes_qcqp(x.unflatten(-1, (3, 3)))
 
     def from_rotmat(self, R: torch.Tensor) -> torch.Tensor:
         return R.flatten(-2)

@@ -213,7 +213,7 @@ def rotmat_to_euler(R: torch.Tensor, convention: str = "ZYX") -> torch.Tensor:
     eps = 1e-6
     lock0 = second.abs() <= eps
     lock_pi = (second - torch.pi).abs() <= eps
-    first = torch.where(lock0, 2 * half_plus, torch.where(lock_pi, 2 * half_minus, half_plus - half_minus))
+    first = torch.where(lock0, 2 * half_plus, torch.where(lock_pi, -2 * half_minus, half_plus - half_minus))
     third = torch.where(lock0 | lock_pi, torch.zeros_like(second), half_plus + half_minus)
     if not proper:
         third = third * sign

@@ -1,10 +1,12 @@
 """``train(cfg)``: one training run from a composed config (what ``train.py`` and the tests call)."""
 from __future__ import annotations
 
+import csv
 import json
 import logging
 import math
 import time
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +20,10 @@ from rotlearn.data import build_datamodule
 from rotlearn.module import RotationModule
 
 log = logging.getLogger(__name__)
+
+# The synthetic training stream is an IterableDataset with a length, read by one process: exact.
+warnings.filterwarnings("ignore", message=".*IterableDataset.*has `__len__` defined")
+warnings.filterwarnings("ignore", message=".*LeafSpec.*is deprecated")
 
 
 def options(node: DictConfig) -> dict[str, Any]:
@@ -121,8 +127,6 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     }
     history = out_dir / "history.csv"
     if history.exists():
-        import csv
-
         times = [float(r["epoch_time_s"]) for r in csv.DictReader(history.open())]
         if times:
             metrics["epoch_time_s_median"] = float(np.median(times))

@@ -1,0 +1,189 @@
+"""Turn run and sweep directories into tables and the paper's plots (no training code here)."""
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+import yaml
+
+#: Config keys that, when they differ between runs, define the groups of a results table.
+GROUP_KEYS = ("rep.name", "data.name", "loss.name", "data.phi_max", "data.sigma", "data.test_seq")
+
+
+def _get(cfg: dict, dotted: str) -> Any:
+    for part in dotted.split("."):
+        if not isinstance(cfg, dict) or part not in cfg:
+            return None
+        cfg = cfg[part]
+    return cfg
+
+
+def collect_runs(root: str | Path) -> tuple[list[dict[str, Any]], list[dict[str, Any]]]:
+    """Find every run below ``root`` (a run directory or a sweep directory).
+
+    Returns ``(runs, failed)``: for each finished run, its metrics.json with ``_dir`` and ``_cfg``
+    (config.yaml) added; for each run with a config.yaml but no metrics.json, its directory and the
+    error it recorded (``error.txt``) if any.
+    """
+    root = Path(root)
+    if not root.exists():
+        raise FileNotFoundError(f"results directory {root} does not exist")
+    runs, failed = [], []
+    for cfg_path in sorted(root.rglob("config.yaml")):
+        if cfg_path.parent.name == ".hydra":
+            continue
+        run_dir = cfg_path.parent
+        cfg = yaml.safe_load(cfg_path.read_text()) or {}
+        metrics_path = run_dir / "metrics.json"
+        if metrics_path.exists():
+            run = json.loads(metrics_path.read_text())
+            run.update(_dir=run_dir, _cfg=cfg)
+            runs.append(run)
+        else:
+            err = run_dir / "error.txt"
+            failed.append({"_dir": run_dir, "error": err.read_text().strip().splitlines()[-1] if err.exists() else "no metrics.json (unfinished or crashed)"})
+    return runs, failed
+
+
+def varying_keys(runs: list[dict[str, Any]]) -> list[str]:
+    """The ``GROUP_KEYS`` whose values differ between runs (always including ``rep.name``)."""
+    keys = ["rep.name"]
+    for key in GROUP_KEYS[1:]:
+        if len({json.dumps(_get(r["_cfg"], key)) for r in runs}) > 1:
+            keys.append(key)
+    return keys
+
+
+def group_runs(runs: list[dict[str, Any]], keys: Iterable[str]) -> dict[tuple, list[dict[str, Any]]]:
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for run in runs:
+        groups.setdefault(tuple(_get(run["_cfg"], k) for k in keys), []).append(run)
+    return dict(sorted(groups.items(), key=lambda kv: tuple(str(v) for v in kv[0])))
+
+
+def test_errors(run: dict[str, Any]) -> np.ndarray:
+    """Per-sample test errors (degrees) of a run, from its test_errors_deg.csv (empty if absent)."""
+    path = Path(run["_dir"]) / "test_errors_deg.csv"
+    if not path.exists():
+        return np.empty(0)
+    return np.atleast_1d(np.loadtxt(path, skiprows=1))
+
+
+def summarize(runs: list[dict[str, Any]], metric: str = "test/err_mean_deg") -> tuple[list[str], list[list[Any]]]:
+    """A results table: one row per group with trial statistics of ``metric`` and pooled sample errors.
+
+    Columns: the varying config keys, trials, then over trials the median / mean / p10 / p90 of the
+    per-run ``metric``, then over all test samples of the group the mean / median / p10 / p90 error.
+    """
+    keys = varying_keys(runs)
+    header = [k.removesuffix(".name") for k in keys] + [
+        "trials", "median", "mean", "p10", "p90", "samples_mean", "samples_median", "samples_p10", "samples_p90"]
+    rows = []
+    for values, group in group_runs(runs, keys).items():
+        per_run = np.array([r[metric] for r in group if metric in r], dtype=float)
+        pooled = np.concatenate([test_errors(r) for r in group]) if group else np.empty(0)
+
+        def stats(a: np.ndarray) -> list[float]:
+            if a.size == 0:
+                return [float("nan")] * 4
+            return [float(np.median(a)), float(a.mean()), float(np.percentile(a, 10)), float(np.percentile(a, 90))]
+
+        s = stats(pooled)
+        rows.append([*values, len(group), *stats(per_run), s[1], s[0], s[2], s[3]])
+    return header, rows
+
+
+def to_markdown(header: list[str], rows: list[list[Any]]) -> str:
+    def fmt(v: Any) -> str:
+        return f"{v:.3f}" if isinstance(v, float) else str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
+    with path.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(header)
+        writer.writerows(rows)
+
+
+def read_history(run: dict[str, Any]) -> dict[str, np.ndarray]:
+    """The run's history.csv as columns (epoch, train/err_mean_deg, val/err_mean_deg, ...)."""
+    path = Path(run["_dir"]) / "history.csv"
+    if not path.exists():
+        return {}
+    rows = list(csv.DictReader(path.open()))
+    return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]} if rows else {}
+
+
+def plot_learning_curves(runs: list[dict[str, Any]], path: Path) -> None:
+    """Fig. 3: 10/50/90th percentiles over trials of the mean train and held-out error per epoch (log scale)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for (rep,), group in group_runs(runs, ["rep.name"]).items():
+        for ax, key, title in ((axes[0], "train/err_mean_deg", "train"), (axes[1], "val/err_mean_deg", "held-out (val)")):
+            curves = [h[key] for h in map(read_history, group) if key in h]
+            if not curves:
+                continue
+            n = min(len(c) for c in curves)
+            stack = np.stack([c[:n] for c in curves])
+            p10, p50, p90 = np.nanpercentile(stack, [10, 50, 90], axis=0)
+            epochs = np.arange(1, n + 1)
+            (line,) = ax.plot(epochs, p50, label=f"{rep} ({len(curves)} trials)")
+            ax.fill_between(epochs, p10, p90, alpha=0.25, color=line.get_color())
+            ax.set_title(f"{title} error")
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("mean angular error (deg)")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_error_boxes(runs: list[dict[str, Any]], path: Path, by: str = "data.phi_max") -> None:
+    """Fig. 4: box plots of per-sample test errors per representation for each value of ``by``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    values = sorted({_get(r["_cfg"], by) for r in runs}, key=lambda v: (v is None, v))
+    reps = sorted({r["rep"] for r in runs})
+    fig, ax = plt.subplots(figsize=(max(6, 2.2 * len(values)), 4))
+    width = 0.8 / max(len(reps), 1)
+    for i, rep in enumerate(reps):
+        data, positions = [], []
+        for j, value in enumerate(values):
+            errs = [test_errors(r) for r in runs if r["rep"] == rep and _get(r["_cfg"], by) == value]
+            errs = np.concatenate(errs) if errs else np.empty(0)
+            if errs.size:
+                data.append(errs)
+                positions.append(j + (i - (len(reps) - 1) / 2) * width)
+        if data:
+            bp = ax.boxplot(data, positions=positions, widths=width * 0.9, patch_artist=True, showfliers=False)
+            color = f"C{i}"
+            for box in bp["boxes"]:
+                box.set_facecolor(color)
+                box.set_alpha(0.6)
+            ax.plot([], [], color=color, linewidth=6, alpha=0.6, label=rep)
+    ax.set_xticks(range(len(values)), [str(v) for v in values])
+    ax.set_xlabel(by.split(".")[-1] + (" (deg)" if by == "data.phi_max" else ""))
+    ax.set_ylabel("test angular error (deg)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,58 @@
+"""Results of a run or a sweep directory: a table (markdown + CSV) and the paper's plots.
+
+    python scripts/results.py outputs/wahba_fig3/multiruns/<time> --fig3
+    python scripts/results.py outputs/wahba_fig4/multiruns/<time> --fig4
+
+Writes results.md, results.csv (and fig3.png / fig4.png) into the directory (or --out).
+"""
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rotlearn.results import (  # noqa: E402
+    collect_runs,
+    plot_error_boxes,
+    plot_learning_curves,
+    summarize,
+    to_markdown,
+    write_csv,
+)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("root", type=Path, help="a run directory or a multirun (sweep) directory")
+    parser.add_argument("--out", type=Path, default=None, help="where to write the outputs (default: root)")
+    parser.add_argument("--metric", default="test/err_mean_deg", help="per-run metric summarised over trials")
+    parser.add_argument("--fig3", action="store_true", help="plot Fig. 3 (learning-curve percentile bands)")
+    parser.add_argument("--fig4", action="store_true", help="plot Fig. 4 (error box plots per phi_max)")
+    parser.add_argument("--box-by", default="data.phi_max", help="config key on the x axis of the box plot")
+    args = parser.parse_args()
+
+    runs, failed = collect_runs(args.root)
+    if not runs:
+        print(f"no finished runs (metrics.json) under {args.root}", file=sys.stderr)
+        return 1
+    out = args.out or args.root
+    out.mkdir(parents=True, exist_ok=True)
+    header, rows = summarize(runs, args.metric)
+    table = to_markdown(header, rows)
+    notes = f"\n\n{len(runs)} finished runs; statistics over trials of `{args.metric}` and over all test samples."
+    if failed:
+        notes += f"\n\n{len(failed)} failed runs:\n" + "\n".join(f"- {f['_dir']}: {f['error']}" for f in failed)
+    (out / "results.md").write_text(table + notes + "\n")
+    write_csv(out / "results.csv", header, rows)
+    print(table + notes)
+    if args.fig3:
+        plot_learning_curves(runs, out / "fig3.png")
+        print(f"wrote {out / 'fig3.png'}")
+    if args.fig4:
+        plot_error_boxes(runs, out / "fig4.png", by=args.box_by)
+        print(f"wrote {out / 'fig4.png'}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -12,14 +12,18 @@ import lightning as L
 class EpochHistory(L.Callback):
     """Appends one CSV row per training epoch: epoch, seconds, and every epoch-level metric.
 
-    The file survives a resumed run (rows are appended), so ``scripts/results.py`` can plot
-    learning curves from it. Written by rank 0 only.
+    A resumed run (``ckpt_path`` set) appends to the file; a fresh run starts it anew. Written by
+    rank 0 only; ``scripts/results.py`` plots learning curves from it.
     """
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
         self._t0 = 0.0
         self._columns: list[str] | None = None
+
+    def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.is_global_zero and trainer.ckpt_path is None and self.path.exists():
+            self.path.unlink()
 
     def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._t0 = time.perf_counter()

@@ -111,5 +111,8 @@ class RotationModule(L.LightningModule):
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         hp = self.hparams
-        return OPTIMIZERS[hp.optimizer](self.parameters(), lr=hp.lr, weight_decay=hp.weight_decay)
+        kwargs = {"lr": hp.lr, "weight_decay": hp.weight_decay}
+        if hp.optimizer in ("adam", "adamw"):
+            kwargs["fused"] = True  # one fused kernel for all parameters (CPU and CUDA); same update as the loop
+        return OPTIMIZERS[hp.optimizer](self.parameters(), **kwargs)
 

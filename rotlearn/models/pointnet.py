@@ -46,5 +46,6 @@ class PointNet(nn.Module):
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if points.ndim != 3 or points.shape[-1] != self.in_channels:
             raise ValueError(f"PointNet expects (B, N, {self.in_channels}) points, got {tuple(points.shape)}")
-        features = self.point_mlp(points).amax(dim=1)
+        # max() with indices: its backward scatters to the argmax only (amax's spreads over ties, ~2x slower).
+        features = self.point_mlp(points).max(dim=1).values
         return self.head(features)

@@ -149,7 +149,7 @@ class EulerAngles(Representation):
         return rotmat_to_euler(R, self.convention)
 
 
-SOLVERS = ("eigh",)
+SOLVERS = ("fast", "eigh")
 
 
 @REPRESENTATIONS.register("A")
@@ -164,7 +164,7 @@ class SymmetricMatrix(Representation):
     n_params = 10
     has_belief = True
 
-    def __init__(self, solver: str = "eigh", gap_eps_rel: float = DEFAULT_GAP_EPS_REL):
+    def __init__(self, solver: str = "fast", gap_eps_rel: float = DEFAULT_GAP_EPS_REL):
         if solver not in SOLVERS:
             raise ValueError(f"rep.solver={solver!r} is not valid; allowed: {', '.join(SOLVERS)}")
         if not gap_eps_rel > 0:
@@ -178,7 +178,7 @@ class SymmetricMatrix(Representation):
         return theta_to_symmat(x)
 
     def to_unitquat(self, x: torch.Tensor) -> torch.Tensor:
-        return symmat_min_eigvec(self.to_symmat(x), self.gap_eps_rel)
+        return symmat_min_eigvec(self.to_symmat(x), self.gap_eps_rel, solver=self.solver)
 
     def to_rotmat(self, x: torch.Tensor) -> torch.Tensor:
         return unitquat_to_rotmat(self.to_unitquat(x))

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import torch
 
+from rotlearn.so3.fast_eig import symmat_min_eig_fast
+
 #: Upper-triangle (row-major) index pairs of the 10 parameters of A.
 THETA_INDEX = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)]
 _ROWS = torch.tensor([i for i, _ in THETA_INDEX])
@@ -64,7 +66,7 @@ def implicit_grad_symmat(evals: torch.Tensor, evecs: torch.Tensor, q: torch.Tens
     """
     gaps = evals[..., 1:] - evals[..., :1]
     eps = gap_eps_rel * evals.abs().amax(-1, keepdim=True) + 1e-30
-    inv_gaps = gaps / (gaps * gaps + eps * eps)
+    inv_gaps = gaps / (gaps * gaps + eps * eps).clamp_min(torch.finfo(gaps.dtype).tiny)
     others = evecs[..., :, 1:]
     coeffs = (others.mT @ grad_q[..., None]).squeeze(-1) * inv_gaps
     u = (others @ coeffs[..., None]).squeeze(-1)  # (A - l1 I)^+ g
@@ -91,18 +93,27 @@ class _MinEigvecEigh(torch.autograd.Function):
         return implicit_grad_symmat(evals, evecs, q, grad_q, ctx.gap_eps_rel), None
 
 
-def symmat_min_eigvec(A: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_REL) -> torch.Tensor:
+SOLVERS = ("fast", "eigh")
+
+
+def symmat_min_eigvec(A: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_REL, solver: str = "fast") -> torch.Tensor:
     """The QCQP solution. (..., 4, 4) symmetric -> (..., 4) unit quaternion, xyzw, ``q_w >= 0``.
 
     Differentiable with the analytic implicit-function gradient (gap-guarded, see module docstring).
-    Raises ``ValueError`` for non-finite input.
+    ``solver``: ``"fast"`` (``rotlearn.so3.fast_eig``: closed-form 4x4 solver with an exact ``eigh``
+    fallback for ill-conditioned samples) or ``"eigh"`` (``torch.linalg.eigh``). Raises
+    ``ValueError`` for non-finite input or an unknown solver.
     """
     if A.shape[-2:] != (4, 4):
         raise ValueError(f"A must have shape (..., 4, 4), got {tuple(A.shape)}")
+    if solver not in SOLVERS:
+        raise ValueError(f"solver={solver!r} is not valid; allowed: {', '.join(SOLVERS)}")
     check_finite_symmat(A)
+    if solver == "fast":
+        return symmat_min_eig_fast(A, gap_eps_rel)[0]
     return _MinEigvecEigh.apply(A, gap_eps_rel)
 
 
-def theta_to_unitquat(theta: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_REL) -> torch.Tensor:
+def theta_to_unitquat(theta: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_REL, solver: str = "fast") -> torch.Tensor:
     """(..., 10) parameters of A -> (..., 4) unit quaternion, xyzw, ``q_w >= 0`` (the A layer)."""
-    return symmat_min_eigvec(theta_to_symmat(theta), gap_eps_rel)
+    return symmat_min_eigvec(theta_to_symmat(theta), gap_eps_rel, solver)

@@ -17,6 +17,8 @@ defaults:
 
 # Names the output folder: outputs/<task_name>/...
 task_name: train
+# rotation (the rotation regressor) | autoencoder (the OOD baseline's autoencoder, image data)
+task: rotation
 seed: 0
 optim:
   name: adam            # adam | adamw | sgd
@@ -24,6 +26,8 @@ optim:
   # [lo, hi]: draw the learning rate log-uniformly from this range, per seed (overrides optim.lr).
   lr_range: null
   weight_decay: 0.0
+autoencoder:
+  widths: [32, 64, 128, 256]    # task=autoencoder: channels of the encoder stages
 # Resume: a checkpoint path, or `last` for <run dir>/checkpoints/last.ckpt.
 ckpt_path: null
 # Evaluate the final model on the test set after training.

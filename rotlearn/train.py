@@ -14,7 +14,7 @@ import lightning as L
 import numpy as np
 import torch
 from hydra.utils import instantiate
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rotlearn.data import build_datamodule
 from rotlearn.module import RotationModule
@@ -91,9 +91,10 @@ def resolve_ckpt_path(cfg: DictConfig) -> str | None:
 
 
 def write_json(path: Path, obj: dict[str, Any]) -> None:
-    """Write ``obj`` as JSON atomically (write to a temporary file, then rename)."""
+    """Write ``obj`` as strict JSON atomically (temporary file, then rename); NaN becomes null."""
+    clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in obj.items()}
     tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
+    tmp.write_text(json.dumps(clean, indent=2, sort_keys=False) + "\n")
     tmp.replace(path)
 
 
@@ -111,7 +112,16 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     ckpt_path = resolve_ckpt_path(cfg)
 
     datamodule = build_datamodule(cfg.data.name, **options(cfg.data))
+    task = cfg.get("task", "rotation")
+    if task == "autoencoder":
+        return train_autoencoder(cfg, datamodule, lr, ckpt_path)
+    if task != "rotation":
+        raise ValueError(f"task={task!r} is not valid; allowed: rotation, autoencoder")
     module = build_module(cfg, datamodule.input_shape, lr)
+    if cfg.get("ood") and cfg.ood.name != "none":
+        from rotlearn.evaluate import build_ood_methods
+
+        build_ood_methods(cfg.ood, module, datamodule)  # an incompatible method fails before training
     trainer = build_trainer(cfg)
     log.info("rep=%s data=%s model=%s loss=%s lr=%.3g seed=%d -> %s", cfg.rep.name, cfg.data.name, cfg.model.name,
              cfg.loss.name, lr, cfg.seed, out_dir)
@@ -139,6 +149,10 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         if trainer.is_global_zero and "err_deg" in module.test_outputs:
             np.savetxt(out_dir / "test_errors_deg.csv", module.test_outputs["err_deg"].numpy(), fmt="%.6f",
                        header="err_deg", comments="")
+    if cfg.get("ood") and cfg.ood.name != "none" and trainer.is_global_zero:
+        from rotlearn.evaluate import evaluate_model
+
+        metrics.update(evaluate_model(module, datamodule, cfg.ood, out_dir))
     if trainer.is_global_zero:
         write_json(out_dir / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "module": module, "trainer": trainer}
@@ -147,10 +161,38 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
 def format_summary(metrics: dict[str, Any]) -> str:
     """One human-readable line per result: the test (or validation) error and the run directory."""
     split = "test" if "test/err_mean_deg" in metrics else "val"
-    parts = [f"rep={metrics['rep']} data={metrics['data']} seed={metrics['seed']} lr={metrics['lr']:.3g}"]
+    parts = [f"rep={metrics.get('rep', metrics.get('task'))} data={metrics['data']} seed={metrics['seed']} lr={metrics['lr']:.3g}"]
     if f"{split}/err_mean_deg" in metrics:
         parts.append(f"{split} error: mean {metrics[f'{split}/err_mean_deg']:.3f} deg, "
                      f"median {metrics[f'{split}/err_median_deg']:.3f} deg")
     if "epoch_time_s_median" in metrics:
         parts.append(f"{metrics['epoch_time_s_median']:.3f} s/epoch")
     return "\n".join(["  ".join(parts), f"run directory: {metrics['run_dir']}"])
+
+
+def train_autoencoder(cfg: DictConfig, datamodule, lr: float, ckpt_path: str | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``task=autoencoder``: train the OOD baseline's autoencoder on the first images of the training pairs.
+
+    Its checkpoint (``checkpoints/last.ckpt``) is what ``ood=ae ood.ckpt_path=...`` loads.
+    """
+    from rotlearn.models.autoencoder import AutoencoderModule
+
+    if len(datamodule.input_shape) != 3:
+        raise ValueError(f"task=autoencoder needs image data; data={cfg.data.name!r} gives input_shape "
+                         f"{tuple(datamodule.input_shape)}")
+    out_dir = Path(cfg.paths.output_dir)
+    module = AutoencoderModule(tuple(datamodule.input_shape), tuple(cfg.autoencoder.widths), lr)
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        if cfg.get("callbacks") and cfg.callbacks.get("model_checkpoint"):
+            cfg.callbacks.model_checkpoint.monitor = "val/recon_l1"
+    trainer = build_trainer(cfg)
+    start = time.perf_counter()
+    trainer.fit(module, datamodule=datamodule, ckpt_path=ckpt_path)
+    metrics: dict[str, Any] = {"task": "autoencoder", "data": cfg.data.name, "seed": int(cfg.seed), "lr": lr,
+                               "epochs": int(trainer.current_epoch), "train_time_s": round(time.perf_counter() - start, 3),
+                               "run_dir": str(out_dir)}
+    metrics.update({k: float(v) for k, v in trainer.callback_metrics.items() if k.startswith(("train/", "val/"))})
+    if trainer.is_global_zero:
+        write_json(out_dir / "metrics.json", metrics)
+    return metrics, {"datamodule": datamodule, "module": module, "trainer": trainer}

@@ -11,14 +11,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rotlearn.results import (  # noqa: E402
-    collect_runs,
-    plot_error_boxes,
-    plot_learning_curves,
-    summarize,
-    to_markdown,
-    write_csv,
-)
+from rotlearn.plots import plot_error_boxes, plot_learning_curves  # noqa: E402
+from rotlearn.results import collect_runs, summarize, to_markdown, write_csv  # noqa: E402
 
 
 def main() -> int:

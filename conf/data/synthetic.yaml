@@ -8,4 +8,6 @@ batches_per_epoch: 5
 n_val: 100
 n_test: 100
 eval_batch_size: 100
+corrupt_fraction: 0.0        # OOD study: fraction of test problems redrawn with corrupt_sigma
+corrupt_sigma: 0.2
 seed: ${seed}

@@ -6,7 +6,7 @@ from typing import Any, Sequence
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import Dataset
+from torch.utils.data import DataLoader, Dataset
 
 from rotlearn.registry import Registry
 
@@ -25,6 +25,17 @@ class RotationDataModule(L.LightningDataModule):
     @property
     def name(self) -> str:
         return type(self).registry_name  # type: ignore[attr-defined]
+
+    def test_dataloaders(self) -> dict[str, DataLoader]:
+        """Named test sets, e.g. ``{"test": ..., "test_corrupted": ...}`` for the OOD study.
+
+        Batches of a ``*_corrupted`` split carry ``"corrupted"`` (B,) bool flags.
+        """
+        return {"test": self.test_dataloader()}
+
+    def ood_fit_dataloader(self) -> DataLoader:
+        """Samples of the training distribution that OOD methods fit their thresholds on."""
+        return self.train_dataloader()
 
 
 def build_datamodule(name: str, **kwargs: Any) -> RotationDataModule:

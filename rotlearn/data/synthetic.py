@@ -21,7 +21,7 @@ from rotlearn.data.base import (
 )
 from rotlearn.so3 import normalize, random_rotmat_bounded
 
-TRAIN_STREAM, VAL_STREAM, TEST_STREAM = 0, 1, 2
+TRAIN_STREAM, VAL_STREAM, TEST_STREAM, CORRUPT_STREAM = 0, 1, 2, 3
 
 
 def make_wahba_problems(n_rotations: int, n_matches: int, phi_max_deg: float, sigma: float | tuple[float, float],
@@ -81,12 +81,15 @@ class WahbaDataModule(RotationDataModule):
             (paper: 100, 100, 5).
         n_val, n_test: sizes of the fixed validation and test sets (paper's test set: 100).
         eval_batch_size: batch size for validation and test.
+        corrupt_fraction: for the OOD study, the fraction of test problems (the last ones) that the
+            ``test_corrupted`` split redraws with noise ``corrupt_sigma`` (same rotations and ``u_i``).
+        corrupt_sigma: the noise level of the corrupted problems (> 0).
         seed: the seed every stream is derived from.
     """
 
     def __init__(self, phi_max: float = 180.0, sigma: float | list[float] = 0.01, rotations_per_batch: int = 100,
                  matches_per_rotation: int = 100, batches_per_epoch: int = 5, n_val: int = 100, n_test: int = 100,
-                 eval_batch_size: int = 100, seed: int = 0):
+                 eval_batch_size: int = 100, corrupt_fraction: float = 0.0, corrupt_sigma: float = 0.2, seed: int = 0):
         super().__init__()
         self.phi_max = check_range("data.phi_max", phi_max, 0.0, 180.0, low_open=True)
         if isinstance(sigma, (list, tuple)) or hasattr(sigma, "__len__"):
@@ -104,6 +107,8 @@ class WahbaDataModule(RotationDataModule):
         self.n_val = check_positive_int("data.n_val", n_val)
         self.n_test = check_positive_int("data.n_test", n_test)
         self.eval_batch_size = check_positive_int("data.eval_batch_size", eval_batch_size)
+        self.corrupt_fraction = check_range("data.corrupt_fraction", corrupt_fraction, 0.0, 1.0)
+        self.corrupt_sigma = check_range("data.corrupt_sigma", corrupt_sigma, 0.0, float("inf"), low_open=True)
         self.seed = int(seed)
         self.input_shape = (self.matches_per_rotation, 6)
         self._val: TensorDictDataset | None = None
@@ -117,6 +122,29 @@ class WahbaDataModule(RotationDataModule):
         if self._val is None:
             self._val = self._fixed_set(VAL_STREAM, self.n_val)
             self._test = self._fixed_set(TEST_STREAM, self.n_test)
+
+    def _corrupted_test_set(self) -> TensorDictDataset:
+        t = self._test.tensors
+        n = len(self._test)
+        corrupted = torch.arange(n) >= n - round(self.corrupt_fraction * n)
+        g = stream_generator(self.seed, CORRUPT_STREAM)
+        u = t["input"][..., :3]
+        noisy = u @ t["target"].mT + self.corrupt_sigma * torch.randn(u.shape, generator=g, dtype=u.dtype)
+        v = torch.where(corrupted[:, None, None], noisy, t["input"][..., 3:])
+        sigma = torch.where(corrupted, torch.full_like(t["sigma"], self.corrupt_sigma), t["sigma"])
+        return TensorDictDataset(input=torch.cat([u, v], -1), target=t["target"], sigma=sigma, corrupted=corrupted)
+
+    def test_dataloaders(self) -> dict[str, DataLoader]:
+        """``{"test": ...}``, plus ``"test_corrupted"`` (flags in ``"corrupted"``) when ``corrupt_fraction > 0``."""
+        self.setup()
+        loaders = {"test": self.test_dataloader()}
+        if self.corrupt_fraction > 0:
+            loaders["test_corrupted"] = DataLoader(self._corrupted_test_set(), batch_size=self.eval_batch_size)
+        return loaders
+
+    def ood_fit_dataloader(self) -> DataLoader:
+        """The first epoch's training problems (the training distribution), drawn without a trainer."""
+        return DataLoader(_EpochStream(self), batch_size=None)
 
     def train_dataloader(self) -> DataLoader:
         return DataLoader(_EpochStream(self), batch_size=None)

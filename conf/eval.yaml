@@ -1,0 +1,23 @@
+# `python eval.py ckpt_path=PATH [data=... data.corrupt_fraction=... ood=dt|ae|all ood.q=...]`.
+# Without data=..., the data config of the checkpoint's training run is used (its config.yaml),
+# with any data.* overrides given here on top.
+defaults:
+  - _self_
+  - data: synthetic
+  - ood: dt
+  - paths: default
+
+task_name: eval
+ckpt_path: ???
+device: auto               # auto | cpu | cuda
+seed: 0
+plots: true
+
+hydra:
+  run:
+    dir: outputs/eval/runs/${now:%Y-%m-%d_%H-%M-%S}_${data.name}_${ood.name}
+  sweep:
+    dir: outputs/eval/multiruns/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,4 @@
+# Dispersion thresholding (the paper): keep samples whose tr(Lambda) is below the q-quantile of the
+# training set's. Needs rep=A. q may be a list, e.g. [0.25, 0.5, 0.75]; the first is the headline.
+name: dt
+q: 0.75

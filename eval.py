@@ -1,0 +1,33 @@
+"""Evaluate a checkpoint, with OOD rejection: ``python eval.py ckpt_path=PATH [overrides]`` (see conf/eval.yaml)."""
+import sys
+
+import hydra
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig
+
+from rotlearn.evaluate import evaluate, training_run_config
+
+
+def choose_training_data(argv: list[str]) -> list[str]:
+    """Without ``data=...`` on the command line, select the data module the checkpoint was trained on."""
+    if any(a.startswith("data=") for a in argv):
+        return argv
+    ckpt = next((a.split("=", 1)[1] for a in argv if a.startswith("ckpt_path=")), None)
+    train_cfg = training_run_config(ckpt) if ckpt else None
+    if train_cfg is not None and "data" in train_cfg:
+        return argv + [f"data={train_cfg.data.name}"]
+    return argv
+
+
+@hydra.main(version_base="1.3", config_path="conf", config_name="eval")
+def main(cfg: DictConfig) -> None:
+    metrics = evaluate(cfg, user_overrides=list(HydraConfig.get().overrides.task))
+    for key, value in metrics.items():
+        if "/" in key and not key.startswith("ood/"):
+            print(f"{key:45s} {value:.4f}" if isinstance(value, float) else f"{key:45s} {value}")
+    print(f"run directory: {cfg.paths.output_dir}")
+
+
+if __name__ == "__main__":
+    sys.argv = [sys.argv[0]] + choose_training_data(sys.argv[1:])
+    main()

@@ -1,0 +1,6 @@
+"""OOD rejection: dispersion thresholding (DT), the autoencoder baseline (AE), and their metrics."""
+from rotlearn.ood.methods import OOD_METHODS, OODMethod, build_ood_method
+from rotlearn.ood.metrics import auroc, quantile_threshold, rejection_metrics, risk_coverage
+
+__all__ = ["OOD_METHODS", "OODMethod", "build_ood_method", "auroc", "quantile_threshold", "rejection_metrics",
+           "risk_coverage"]

@@ -1,0 +1,104 @@
+"""OOD methods: per-sample scores (higher = less trusted) from a trained rotation model.
+
+A method implements ``score(module, batch, params) -> (B,)``; ``prepare`` may train what the
+method needs (e.g. the autoencoder). Thresholds are fitted the same way for all methods: the
+``q``-quantile of the scores on the training distribution (``rotlearn.ood.metrics``). A third
+method (MC dropout, an ensemble, the norm of a 6D output) subclasses ``OODMethod`` and registers
+itself; nothing else changes.
+"""
+from __future__ import annotations
+
+import torch
+
+from rotlearn.registry import Registry
+
+OOD_METHODS: Registry["OODMethod"] = Registry("OOD method")
+
+
+class OODMethod:
+    """Base class of OOD methods."""
+
+    #: Human-readable label for tables and plots.
+    label: str = ""
+
+    @property
+    def name(self) -> str:
+        return type(self).registry_name  # type: ignore[attr-defined]
+
+    def check_compatible(self, module, datamodule) -> None:
+        """Raise ``ValueError`` (before any work) if the method cannot score this model or data."""
+
+    def prepare(self, module, datamodule, out_dir) -> None:
+        """Get ready to score (load or train auxiliary models). Default: nothing to do."""
+
+    def score(self, module, batch: dict[str, torch.Tensor], params: torch.Tensor) -> torch.Tensor:
+        """(B,) scores of a batch, given the rotation model's outputs ``params`` (B, n_params)."""
+        raise NotImplementedError
+
+
+@OOD_METHODS.register("dt")
+class DispersionThresholding(OODMethod):
+    """Dispersion thresholding (the paper): the score is ``tr(Lambda) = 3 l1 - l2 - l3 - l4`` of A."""
+
+    label = "DT"
+
+    def check_compatible(self, module, datamodule) -> None:
+        if not module.rep.has_belief:
+            raise ValueError(f"ood=dt needs a model of rep=A (it thresholds the dispersion of A); "
+                             f"the checkpoint is rep={module.rep.name!r}")
+
+    def score(self, module, batch, params):
+        return module.rep.dispersion(params)
+
+
+def build_ood_method(name: str, **kwargs) -> OODMethod:
+    """Build the OOD method registered as ``name`` (dt, ae, ...)."""
+    return OOD_METHODS.build(name, **kwargs)
+
+
+@OOD_METHODS.register("ae")
+class AutoencoderRejection(OODMethod):
+    """The autoencoder baseline: the score is the L1 reconstruction error of the first image.
+
+    Args:
+        ckpt_path: a checkpoint of ``python train.py task=autoencoder ...``; if null, an autoencoder
+            is trained on demand on the training pairs (``epochs``, ``lr``, ``widths``) and saved as
+            ``<eval dir>/autoencoder.ckpt``.
+    """
+
+    label = "AE"
+
+    def __init__(self, ckpt_path: str | None = None, epochs: int = 10, lr: float = 1e-3,
+                 widths: tuple[int, ...] = (32, 64, 128, 256)):
+        self.ckpt_path, self.epochs, self.lr, self.widths = ckpt_path, int(epochs), float(lr), tuple(widths)
+        if self.epochs <= 0:
+            raise ValueError(f"ood.epochs must be a positive integer, got {epochs!r}")
+        self.autoencoder = None
+
+    def check_compatible(self, module, datamodule) -> None:
+        if len(datamodule.input_shape) != 3:
+            raise ValueError(f"ood=ae needs image data (input (C, H, W)); data={datamodule.name!r} gives "
+                             f"input_shape {tuple(datamodule.input_shape)}")
+        if self.ckpt_path is not None:
+            from pathlib import Path
+
+            if not Path(self.ckpt_path).exists():
+                raise FileNotFoundError(f"ood.ckpt_path={self.ckpt_path!r} does not exist")
+
+    def prepare(self, module, datamodule, out_dir) -> None:
+        import lightning as L
+
+        from rotlearn.models.autoencoder import AutoencoderModule
+
+        if self.ckpt_path is not None:
+            self.autoencoder = AutoencoderModule.load_from_checkpoint(self.ckpt_path, map_location=module.device)
+        else:
+            self.autoencoder = AutoencoderModule(tuple(datamodule.input_shape), self.widths, self.lr)
+            trainer = L.Trainer(max_epochs=self.epochs, accelerator=module.device.type, devices=1, logger=False,
+                                enable_checkpointing=False, enable_model_summary=False, default_root_dir=str(out_dir))
+            trainer.fit(self.autoencoder, train_dataloaders=datamodule.train_dataloader())
+            trainer.save_checkpoint(f"{out_dir}/autoencoder.ckpt")
+        self.autoencoder.to(module.device).eval()
+
+    def score(self, module, batch, params):
+        return self.autoencoder(batch["input"])

@@ -1,0 +1,114 @@
+"""Plots of the paper's figures (matplotlib, Agg backend; PNG files)."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from rotlearn.results import _get, group_runs, read_history, test_errors  # noqa: E402
+
+
+def plot_learning_curves(runs: list[dict[str, Any]], path: Path) -> None:
+    """Fig. 3: 10/50/90th percentiles over trials of the mean train and held-out error per epoch (log scale)."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for (rep,), group in group_runs(runs, ["rep.name"]).items():
+        for ax, key, title in ((axes[0], "train/err_mean_deg", "train"), (axes[1], "val/err_mean_deg", "held-out (val)")):
+            curves = [h[key] for h in map(read_history, group) if key in h]
+            if not curves:
+                continue
+            n = min(len(c) for c in curves)
+            stack = np.stack([c[:n] for c in curves])
+            p10, p50, p90 = np.nanpercentile(stack, [10, 50, 90], axis=0)
+            epochs = np.arange(1, n + 1)
+            (line,) = ax.plot(epochs, p50, label=f"{rep} ({len(curves)} trials)")
+            ax.fill_between(epochs, p10, p90, alpha=0.25, color=line.get_color())
+            ax.set_title(f"{title} error")
+    for ax in axes:
+        ax.set_yscale("log")
+        ax.set_xlabel("epoch")
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].set_ylabel("mean angular error (deg)")
+    axes[1].legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_error_boxes(runs: list[dict[str, Any]], path: Path, by: str = "data.phi_max") -> None:
+    """Fig. 4: box plots of per-sample test errors per representation for each value of ``by``."""
+    values = sorted({_get(r["_cfg"], by) for r in runs}, key=lambda v: (v is None, v))
+    reps = sorted({r["rep"] for r in runs})
+    fig, ax = plt.subplots(figsize=(max(6, 2.2 * len(values)), 4))
+    width = 0.8 / max(len(reps), 1)
+    for i, rep in enumerate(reps):
+        data, positions = [], []
+        for j, value in enumerate(values):
+            errs = [test_errors(r) for r in runs if r["rep"] == rep and _get(r["_cfg"], by) == value]
+            errs = np.concatenate(errs) if errs else np.empty(0)
+            if errs.size:
+                data.append(errs)
+                positions.append(j + (i - (len(reps) - 1) / 2) * width)
+        if data:
+            bp = ax.boxplot(data, positions=positions, widths=width * 0.9, patch_artist=True, showfliers=False)
+            color = f"C{i}"
+            for box in bp["boxes"]:
+                box.set_facecolor(color)
+                box.set_alpha(0.6)
+            ax.plot([], [], color=color, linewidth=6, alpha=0.6, label=rep)
+    ax.set_xticks(range(len(values)), [str(v) for v in values])
+    ax.set_xlabel(by.split(".")[-1] + (" (deg)" if by == "data.phi_max" else ""))
+    ax.set_ylabel("test angular error (deg)")
+    ax.set_yscale("log")
+    ax.legend()
+    ax.grid(True, axis="y", which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_risk_coverage(curves: list[tuple[str, str, float, float]], path: Path) -> None:
+    """Mean error of the kept samples against the kept fraction, every (method, split) on one axis."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    keys = sorted({(m, s) for m, s, _, _ in curves})
+    for method, split in keys:
+        pts = np.array([(c, e) for m, s, c, e in curves if (m, s) == (method, split)])
+        ax.plot(pts[:, 0], pts[:, 1], label=f"{method} / {split}")
+    ax.set_xlabel("kept fraction (coverage)")
+    ax.set_ylabel("mean error of kept samples (deg)")
+    ax.set_yscale("log")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_dispersion_scatter(fit: dict[str, Any], splits: dict[str, dict[str, Any]], threshold: float, path: Path) -> None:
+    """Fig. 6: error against tr(Lambda) for the training set and every test split, with the DT threshold."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    sets = [("train", fit)] + list(splits.items())
+    for i, (name, res) in enumerate(sets):
+        if "dispersion" not in res:
+            continue
+        d, e = res["dispersion"].numpy(), res["err_deg"].numpy()
+        corrupted = res["corrupted"].numpy().astype(bool)
+        if corrupted.any():
+            ax.scatter(d[~corrupted], e[~corrupted], s=6, alpha=0.5, color=f"C{i}", label=f"{name} (clean)")
+            ax.scatter(d[corrupted], e[corrupted], s=6, alpha=0.5, marker="x", color=f"C{i + 3}", label=f"{name} (corrupted)")
+        else:
+            ax.scatter(d, e, s=6, alpha=0.5, color=f"C{i}", label=name)
+    ax.axvline(threshold, color="k", linestyle="--", label="DT threshold")
+    ax.set_xscale("symlog")
+    ax.set_yscale("log")
+    ax.set_xlabel("tr(Lambda)")
+    ax.set_ylabel("angular error (deg)")
+    ax.legend(fontsize=7)
+    ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

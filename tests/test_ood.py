@@ -1,0 +1,153 @@
+"""OOD rejection: metrics on constructed scores, DT and AE, eval.py end to end, bad input."""
+import json
+import math
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from conftest import REPO
+from rotlearn.models.autoencoder import AutoencoderModule, ConvAutoencoder
+from rotlearn.ood import auroc, quantile_threshold, rejection_metrics, risk_coverage
+from rotlearn.train import train
+
+
+def test_quantile_threshold_and_kept_fraction():
+    fit = torch.arange(1.0, 101.0)  # 1..100
+    thr = quantile_threshold(fit, 0.75)
+    assert thr == pytest.approx(75.25)
+    m = rejection_metrics(torch.arange(1.0, 101.0), thr, torch.ones(100))
+    assert m["kept_pct"] == 75.0
+    assert quantile_threshold(fit, 1.0) == 100.0
+    for bad in (0.0, 1.5, -0.1):
+        with pytest.raises(ValueError, match="ood.q must be in \\(0, 1\\]"):
+            quantile_threshold(fit, bad)
+
+
+def test_precision_recall_against_hand_computed_case():
+    scores = torch.tensor([0.1, 0.2, 0.3, 0.4, 0.5, 0.6])
+    corrupted = torch.tensor([False, False, True, False, True, True])
+    err = torch.tensor([1.0, 2.0, 30.0, 3.0, 40.0, 50.0])
+    m = rejection_metrics(scores, 0.45, err, corrupted)  # keeps the first four
+    assert m["kept_pct"] == pytest.approx(400 / 6)
+    assert m["err_mean_kept_deg"] == pytest.approx(36 / 4)
+    assert m["precision_pct"] == pytest.approx(75.0)  # 3 clean of 4 kept
+    assert m["recall_pct"] == pytest.approx(100.0)  # all 3 clean kept
+    nothing = rejection_metrics(scores, 0.0, err, corrupted)
+    assert nothing["kept_pct"] == 0 and math.isnan(nothing["precision_pct"])
+
+
+def test_auroc_hand_computed_with_ties():
+    pos = torch.tensor([True, True, False, False])
+    assert auroc(torch.tensor([0.9, 0.8, 0.1, 0.2]), pos) == 1.0
+    assert auroc(torch.tensor([0.1, 0.2, 0.9, 0.8]), pos) == 0.0
+    # pairs (pos, neg): (0.5 vs 0.5) tie = 1/2, (0.5 vs 0.1) = 1, (0.3 vs 0.5) = 0, (0.3 vs 0.1) = 1 -> 2.5 / 4
+    assert auroc(torch.tensor([0.5, 0.3, 0.5, 0.1]), pos) == pytest.approx(0.625)
+    assert math.isnan(auroc(torch.tensor([0.1, 0.2]), torch.tensor([False, False])))
+
+
+def test_risk_coverage_keeps_most_trusted_first():
+    cov, err = risk_coverage(torch.tensor([3.0, 1.0, 2.0]), torch.tensor([30.0, 10.0, 20.0]))
+    assert cov.tolist() == pytest.approx([1 / 3, 2 / 3, 1.0])
+    assert err.tolist() == pytest.approx([10.0, 15.0, 20.0])
+
+
+def test_autoencoder_trains_and_scores_unseen_images_higher():
+    torch.manual_seed(0)
+    ramp = torch.linspace(0, 1, 16)
+    smooth = (ramp[None, :] * ramp[:, None]).expand(64, 6, 16, 16).clone() * torch.rand(64, 1, 1, 1)
+    module = AutoencoderModule((6, 16, 16), widths=(8, 16), lr=3e-3)
+    opt = module.configure_optimizers()
+    before = module(smooth).mean().item()
+    for _ in range(150):
+        loss = module.training_step({"input": smooth}, 0)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    with torch.no_grad():
+        clean = module(smooth)
+        noise = module(torch.rand(64, 6, 16, 16))
+    assert clean.shape == (64,) and clean.mean() < 0.5 * before
+    assert noise.min() > clean.max()
+    with pytest.raises(ValueError, match="divisible by 4"):
+        ConvAutoencoder(3, (18, 16), widths=(8, 16))
+
+
+@pytest.fixture(scope="module")
+def trained_A(tmp_path_factory):
+    """A tiny A model on synthetic data, trained long enough that its dispersion means something."""
+    from conftest import compose_config, shrink
+
+    out = tmp_path_factory.mktemp("ood") / "train"
+    cfg = shrink(compose_config(["data.rotations_per_batch=32", "data.matches_per_rotation=32", "data.n_val=32",
+                                 "data.n_test=64", "data.sigma=0.01", "optim.lr=1e-3", "ood=dt",
+                                 "data.corrupt_fraction=0.5", "data.corrupt_sigma=0.5",
+                                 "model.point_channels=[32,64,128]", "model.head_channels=[64,32]"]),
+                 out, epochs=40, batches=5)
+    metrics, _ = train(cfg)
+    return out, metrics
+
+
+def test_train_with_ood_reports_rejection_metrics(trained_A):
+    _, metrics = trained_A
+    for split in ("test", "test_corrupted"):
+        for key in ("kept_pct", "err_mean_kept_deg", "precision_pct", "recall_pct", "auroc"):
+            assert f"{split}/dt/{key}" in metrics
+    assert metrics["test_corrupted/corrupted_pct"] == 50.0
+    # The corrupted problems are much noisier: even this small, briefly trained model's dispersion
+    # tells them apart better than chance (0.5 AUROC, 50 % precision), and rejecting lowers the error.
+    assert metrics["test_corrupted/dt/auroc"] > 0.6
+    assert metrics["test_corrupted/dt/precision_pct"] > 55.0
+    assert metrics["test_corrupted/dt/err_mean_kept_deg"] < metrics["test_corrupted/err_mean_deg"]
+    assert 60.0 <= metrics["test/dt/kept_pct"] <= 95.0  # close to 100 q = 75 %
+
+
+def test_eval_py_end_to_end(trained_A, tmp_path):
+    run_dir, _ = trained_A
+    out = tmp_path / "eval"
+    proc = subprocess.run([sys.executable, "eval.py", f"ckpt_path={run_dir}/checkpoints/last.ckpt", "ood=dt",
+                           "ood.q=[0.75,0.5]", "data.corrupt_fraction=0.5", f"hydra.run.dir={out}"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["rep"] == "A" and m["data"] == "synthetic" and m["ood"] == "dt"
+    assert m["test_corrupted/dt/kept_pct"] >= m["test_corrupted/dt@q0.5/kept_pct"]
+    clean_kept = m["test/dt/kept_pct"]
+    assert 40.0 <= clean_kept <= 100.0  # close to 100 q = 75 % for in-distribution data
+    assert m["test/dt/recall_pct"] == pytest.approx(clean_kept)
+    assert m["test/dt/precision_pct"] == 100.0
+    assert (out / "risk_coverage.csv").read_text().startswith("method,split,coverage,err_mean_kept_deg")
+    assert (out / "fig6_dispersion.png").stat().st_size > 0 and (out / "risk_coverage.png").exists()
+    # The training data config was reused: same test set, same errors.
+    assert m["test/err_mean_deg"] == pytest.approx(trained_A[1]["test/err_mean_deg"], rel=1e-5)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["ood.q=1.5"], "ood.q must be in \\(0, 1\\], got 1.5"),
+    (["ood.q=0"], "ood.q must be in \\(0, 1\\], got 0"),
+])
+def test_eval_bad_quantile(trained_A, tmp_path, args, message):
+    run_dir, _ = trained_A
+    proc = subprocess.run([sys.executable, "eval.py", f"ckpt_path={run_dir}/checkpoints/last.ckpt", "ood=dt", *args,
+                           f"hydra.run.dir={tmp_path}"], cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0
+    assert re.search(message, proc.stderr), proc.stderr[-2000:]
+
+
+def test_eval_missing_checkpoint(tmp_path):
+    proc = subprocess.run([sys.executable, "eval.py", f"ckpt_path={tmp_path}/nope.ckpt", f"hydra.run.dir={tmp_path}"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode != 0 and "nope.ckpt' does not exist" in proc.stderr
+
+
+def test_dt_needs_A(cfg_factory):
+    with pytest.raises(ValueError, match="ood=dt needs a model of rep=A.*rep='quat'"):
+        train(cfg_factory(["rep=quat", "ood=dt"]))
+
+
+def test_ae_needs_images(cfg_factory):
+    with pytest.raises(ValueError, match="ood=ae needs image data"):
+        train(cfg_factory(["ood=ae"]))

@@ -10,6 +10,7 @@ import torch
 from rotlearn.registry import Registry
 from rotlearn.predictions import RotationPrediction
 from rotlearn.so3 import angular_distance, chordal_distance_sq, quat_distance, rotmat_to_unitquat
+from rotlearn.so3.bingham_normalizer import bingham_nll
 
 LOSSES: Registry["RotationLoss"] = Registry("loss")
 
@@ -46,6 +47,28 @@ class AngularLoss(RotationLoss):
 
     def __call__(self, pred, target):
         return angular_distance(pred.rotmat, target) ** 2
+
+
+@LOSSES.register("bingham")
+class BinghamLoss(RotationLoss):
+    """Negative log-likelihood of the target under the Bingham belief of A (rep=A only).
+
+    ``-log p(q_gt) = q_gt^T A q_gt - l1 + log N(Lambda)`` (``rotlearn.so3.bingham_normalizer``),
+    plus ``chordal_weight * |R - R_gt|_F^2`` to mix in the point loss.
+    """
+
+    needs_belief = True
+
+    def __init__(self, chordal_weight: float = 0.0):
+        if not chordal_weight >= 0:
+            raise ValueError(f"loss.chordal_weight must be >= 0, got {chordal_weight}")
+        self.chordal_weight = float(chordal_weight)
+
+    def __call__(self, pred, target):
+        nll = bingham_nll(pred.rep.to_symmat(pred.params), rotmat_to_unitquat(target))
+        if self.chordal_weight:
+            nll = nll + self.chordal_weight * chordal_distance_sq(pred.rotmat, target)
+        return nll
 
 
 def build_loss(name: str, **kwargs) -> RotationLoss:

@@ -10,6 +10,7 @@ import torch
 
 from rotlearn.registry import Registry
 from rotlearn.so3 import (
+    dispersion_coefficients,
     dispersion_trace,
     euler_to_rotmat,
     normalize,
@@ -26,6 +27,7 @@ from rotlearn.so3 import (
     unitquat_to_rotmat,
     unitquat_to_symmat,
 )
+from rotlearn.so3.bingham_normalizer import bingham_entropy, bingham_nll, bingham_sample
 from rotlearn.so3.procrustes import special_procrustes_qcqp
 from rotlearn.so3.qcqp import DEFAULT_GAP_EPS_REL, symmat_min_eigvec
 
@@ -157,7 +159,8 @@ class SymmetricMatrix(Representation):
     """10 parameters of a symmetric 4x4 matrix A; the rotation is its min-eigenvector (Peretroukhin et al. 2020).
 
     Args:
-        solver: how the min-eigenvector is computed (``eigh``).
+        solver: how the min-eigenvector is computed: ``fast`` (closed-form 4x4 solver with an exact
+            ``eigh`` fallback per sample, ``rotlearn.so3.fast_eig``) or ``eigh``.
         gap_eps_rel: the eigengap guard of the backward pass (see ``rotlearn.so3.qcqp``).
     """
 
@@ -190,6 +193,22 @@ class SymmetricMatrix(Representation):
     def dispersion(self, x: torch.Tensor) -> torch.Tensor:
         """(..., 10) -> (...,) ``tr(Lambda) = 3 l1 - l2 - l3 - l4`` (<= 0; lower = more certain)."""
         return dispersion_trace(self.eigvals(x))
+
+    def dispersion_coefficients(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., 10) -> (..., 3) Bingham dispersion ``(l1 - l4, l1 - l3, l1 - l2)``, ascending, <= 0."""
+        return dispersion_coefficients(self.eigvals(x))
+
+    def log_likelihood(self, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """(..., 10), (..., 4) unit quaternions -> (...,) log density of ``q`` under the Bingham belief."""
+        return -bingham_nll(self.to_symmat(x), q)
+
+    def entropy(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., 10) -> (...,) differential entropy of the Bingham belief (nats; uniform: log 2 pi^2)."""
+        return bingham_entropy(self.dispersion_coefficients(x))
+
+    def sample(self, x: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
+        """(..., 10) -> (..., n, 4) unit quaternions (xyzw) drawn from the Bingham belief of A."""
+        return bingham_sample(self.to_symmat(x), n, generator=generator)
 
     def from_rotmat(self, R: torch.Tensor) -> torch.Tensor:
         return symmat_to_theta(unitquat_to_symmat(rotmat_to_unitquat(R)))

@@ -3,7 +3,6 @@ import pytest
 import torch
 
 from rotlearn import so3
-from rotlearn.so3 import qcqp
 
 GEN = lambda seed=0: torch.Generator().manual_seed(seed)  # noqa: E731
 
@@ -24,11 +23,10 @@ def test_theta_symmat_roundtrip_and_layout():
         so3.theta_to_symmat(torch.zeros(9))
 
 
-@pytest.mark.parametrize("solver", ["eigh", "fast"] if "solver" in qcqp.symmat_min_eigvec.__code__.co_varnames else ["eigh"])
+@pytest.mark.parametrize("solver", ["eigh", "fast"])
 def test_min_eigvec_is_the_qcqp_solution(solver):
     theta = torch.randn(256, 10, generator=GEN(), dtype=torch.float64)
-    kwargs = {"solver": solver} if solver != "eigh" or "solver" in qcqp.symmat_min_eigvec.__code__.co_varnames else {}
-    q = so3.symmat_min_eigvec(so3.theta_to_symmat(theta), **kwargs)
+    q = so3.symmat_min_eigvec(so3.theta_to_symmat(theta), solver=solver)
     assert torch.allclose(torch.linalg.vector_norm(q, dim=-1), torch.ones(256, dtype=torch.float64))
     assert (q[..., 3] >= 0).all()
     assert (so3.quat_distance(q, eigh_reference(theta)) < 1e-9).all()

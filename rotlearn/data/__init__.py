@@ -6,5 +6,8 @@ Data modules know nothing of representations.
 """
 from rotlearn.data.base import DATAMODULES, RotationDataModule, build_datamodule
 from rotlearn.data import synthetic  # noqa: F401  (registers "synthetic")
+from rotlearn.data import kitti  # noqa: F401  (registers "kitti")
+from rotlearn.data import mav  # noqa: F401  (registers "mav")
+from rotlearn.data import shapenet  # noqa: F401  (registers "shapenet")
 
 __all__ = ["DATAMODULES", "RotationDataModule", "build_datamodule"]

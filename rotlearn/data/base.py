@@ -44,7 +44,7 @@ def build_datamodule(name: str, **kwargs: Any) -> RotationDataModule:
 
 
 class TensorDictDataset(Dataset):
-    """A map-style dataset over equally long tensors: item ``i`` is ``{key: tensor[i]}``."""
+    """A map-style dataset over equally long tensors: item ``i`` is ``{key: tensor[i]}`` plus ``"index": i``."""
 
     def __init__(self, **tensors: torch.Tensor):
         lengths = {k: len(v) for k, v in tensors.items()}
@@ -56,7 +56,8 @@ class TensorDictDataset(Dataset):
         return len(next(iter(self.tensors.values())))
 
     def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
-        return {k: v[i] for k, v in self.tensors.items()}
+        # "index": which sample this is, so that outputs gathered from DDP ranks can be de-duplicated.
+        return {**{k: v[i] for k, v in self.tensors.items()}, "index": torch.tensor(i)}
 
 
 def stream_generator(*keys: int) -> torch.Generator:

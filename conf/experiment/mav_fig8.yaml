@@ -1,0 +1,33 @@
+# @package _global_
+# Fig. 8 of the paper (MAV, NOTES.md 4.4): train on outdoor frames; test on outdoor,
+# outdoor+indoor and outdoor+indoor+transition frames. 25 epochs, lr 1e-4, two grey frames, resize
+# 256, centre crop 224, (x - 0.45) / 0.25.
+# The splits below name the sequences that scripts/make_demo_data.py writes (outdoor_01, indoor_01,
+# transition_01); for your own flights override data.splits with your sequence names and frame
+# ranges ([start, end), indices into cam0/data.csv; whole sequence: {seq: NAME}).
+# `python train.py experiment=mav_fig8 data.root=demo_data/euroc`
+defaults:
+  - override /data: mav
+  - override /model: cnn
+
+task_name: mav_fig8
+optim:
+  lr: 1.0e-4
+data:
+  splits:
+    train:
+      - {seq: outdoor_01, frames: [0, 150]}
+    test_outdoor:
+      - {seq: outdoor_01, frames: [150, null]}
+    test_outdoor_indoor:
+      - {seq: outdoor_01, frames: [150, null]}
+      - {seq: indoor_01}
+    test_outdoor_indoor_transition:
+      - {seq: outdoor_01, frames: [150, null]}
+      - {seq: indoor_01}
+      - {seq: transition_01}
+  train_split: train
+  test_splits: [test_outdoor, test_outdoor_indoor, test_outdoor_indoor_transition]
+  val_split: test_outdoor
+trainer:
+  max_epochs: 25

@@ -1,0 +1,408 @@
+"""Shared machinery of the image-pair data modules (KITTI, MAV): decoding, frame caches, random
+erasing and the pair dataset.
+
+Frames are decoded once, resized (and cropped), and kept as ``uint8`` ``(C, H, W)``. With the cache
+on, every sequence's frames are written to one ``.npy`` file (memory-mapped when read) under the
+cache directory; the file name holds the sequence, the channel mode, the frame size and a hash of
+the preprocessing and of the source files (paths, sizes, modification times), so a changed image
+or a different ``image_size`` never reads a stale cache. The file is written under a temporary name
+and renamed when complete, so an interrupted run leaves no half-filled cache behind.
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset
+
+from rotlearn.data.base import RotationDataModule
+
+log = logging.getLogger(__name__)
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".pgm", ".ppm", ".bmp")
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_PNG_END = b"IEND\xaeB`\x82"
+_JPEG_START, _JPEG_END = b"\xff\xd8", b"\xff\xd9"
+
+
+class DataFormatError(ValueError):
+    """A dataset file that does not follow its documented layout; the message names the file (and line)."""
+
+
+# --------------------------------------------------------------------------------------------------
+# Decoding and preprocessing
+# --------------------------------------------------------------------------------------------------
+
+def check_image_file(path: Path) -> None:
+    """Cheap structural check of an image file without decoding it: it exists, is not empty, and a
+    PNG or JPEG has its start and end markers (a truncated download fails here, before training)."""
+    try:
+        size = path.stat().st_size
+    except OSError as e:
+        raise DataFormatError(f"image {path} cannot be read: {e.strerror}") from None
+    if size == 0:
+        raise DataFormatError(f"image {path} is empty (0 bytes)")
+    suffix = path.suffix.lower()
+    if suffix not in (".png", ".jpg", ".jpeg"):
+        return
+    with open(path, "rb") as f:
+        head = f.read(8)
+        f.seek(max(0, size - 8))
+        tail = f.read(8)
+    if suffix == ".png":
+        if head != _PNG_SIGNATURE:
+            raise DataFormatError(f"image {path} is not a PNG file (bad signature)")
+        if tail != _PNG_END:
+            raise DataFormatError(f"image {path} is truncated (no PNG end chunk)")
+    else:
+        if head[:2] != _JPEG_START:
+            raise DataFormatError(f"image {path} is not a JPEG file (bad signature)")
+        if tail[-2:] != _JPEG_END:
+            raise DataFormatError(f"image {path} is truncated (no JPEG end marker)")
+
+
+def read_image(path: Path, grey: bool) -> np.ndarray:
+    """Decode ``path``. Returns: (H, W) uint8 if ``grey``, else (H, W, 3) uint8 RGB."""
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE if grey else cv2.IMREAD_COLOR)
+    if img is None:
+        if not path.is_file():
+            raise DataFormatError(f"image {path} not found")
+        raise DataFormatError(f"image {path} cannot be decoded (unreadable or truncated)")
+    if img.dtype != np.uint8:  # 16-bit PNGs
+        img = (img / 257.0).round().astype(np.uint8)
+    return img if grey else cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+@dataclass(frozen=True)
+class Preprocess:
+    """How a decoded frame becomes a ``(C, H, W)`` uint8 array.
+
+    ``mode="stretch"``: resize to ``size x size`` ignoring the aspect ratio (the KITTI protocol).
+    ``mode="resize_crop"``: resize the shorter side to ``resize``, then crop the centre ``size x size``
+    (torchvision's ``Resize(resize)`` + ``CenterCrop(size)``, the MAV protocol).
+    """
+
+    size: int
+    grey: bool
+    mode: str = "stretch"
+    resize: int | None = None
+
+    @property
+    def channels(self) -> int:
+        return 1 if self.grey else 3
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        return (self.channels, self.size, self.size)
+
+    def spec(self) -> str:
+        return f"{self.mode}-{'grey' if self.grey else 'rgb'}-{self.size}-{self.resize}-cv2{cv2.__version__}"
+
+    def __call__(self, img: np.ndarray) -> np.ndarray:
+        s = self.size
+        if self.mode == "stretch":
+            h, w = img.shape[:2]
+            interp = cv2.INTER_AREA if (s < h or s < w) else cv2.INTER_LINEAR
+            out = cv2.resize(img, (s, s), interpolation=interp)
+        elif self.mode == "resize_crop":
+            r = self.resize if self.resize is not None else s
+            h, w = img.shape[:2]
+            scale = r / min(h, w)
+            nh, nw = max(s, round(h * scale)), max(s, round(w * scale))
+            interp = cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR
+            out = cv2.resize(img, (nw, nh), interpolation=interp)
+            top, left = (nh - s) // 2, (nw - s) // 2
+            out = out[top:top + s, left:left + s]
+        else:
+            raise ValueError(f"unknown preprocessing mode {self.mode!r}")
+        if out.ndim == 2:
+            out = out[None]
+        else:
+            out = out.transpose(2, 0, 1)
+        return np.ascontiguousarray(out)
+
+
+# --------------------------------------------------------------------------------------------------
+# Frame stores: decoded frames of one sequence, cached or not
+# --------------------------------------------------------------------------------------------------
+
+def default_cache_dir(root: Path) -> Path:
+    """``<root>/.rotlearn_cache`` when ``root`` is writable, else ``~/.cache/rotlearn/<name>-<hash of root>``.
+
+    A folder without its owner's write bit counts as read-only even for root (a shared dataset)."""
+    root = Path(root).resolve()
+    if os.access(root, os.W_OK) and root.stat().st_mode & 0o200:
+        return root / ".rotlearn_cache"
+    digest = hashlib.sha1(str(root).encode()).hexdigest()[:12]
+    return Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "rotlearn" / f"{root.name}-{digest}"
+
+
+class FrameStore:
+    """The preprocessed frames of one image sequence: ``store[i]`` is frame ``i`` as (C, H, W) uint8.
+
+    With ``cache_dir``, :meth:`prepare` decodes every frame once into a ``.npy`` file that later
+    reads (and later runs) memory-map; without it, every access decodes the image file.
+    """
+
+    def __init__(self, paths: Sequence[Path], preprocess: Preprocess, name: str, cache_dir: Path | None):
+        self.paths = [Path(p) for p in paths]
+        self.preprocess = preprocess
+        self.name = name
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        self._array: np.ndarray | None = None
+        self.cache_path: Path | None = None
+        if self.cache_dir is not None:
+            self.cache_path = self.cache_dir / f"{name}_{'x'.join(map(str, preprocess.shape))}_{self._digest()}.npy"
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def _digest(self) -> str:
+        h = hashlib.sha1(self.preprocess.spec().encode())
+        for p in self.paths:
+            try:
+                st = p.stat()
+                h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+            except OSError:
+                h.update(f"{p}|missing\n".encode())
+        return h.hexdigest()[:12]
+
+    @property
+    def cached(self) -> bool:
+        return self.cache_path is not None and self.cache_path.is_file()
+
+    def check_files(self) -> None:
+        """Structural check of every source file (see :func:`check_image_file`); skipped when cached."""
+        if self.cached:
+            return
+        for p in self.paths:
+            check_image_file(p)
+
+    def decode(self, i: int) -> np.ndarray:
+        return self.preprocess(read_image(self.paths[i], self.preprocess.grey))
+
+    def prepare(self) -> None:
+        """Fill the cache file if there is a cache and it is not complete yet."""
+        if self.cache_path is None or self.cached:
+            return
+        self.cache_path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.cache_path.with_name(f"{self.cache_path.stem}.{os.getpid()}.partial.npy")
+        t0 = time.perf_counter()
+        arr = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.uint8, shape=(len(self), *self.preprocess.shape))
+        try:
+            for i in range(len(self)):
+                arr[i] = self.decode(i)
+            arr.flush()
+            del arr
+            os.replace(tmp, self.cache_path)
+        except BaseException:
+            del arr
+            tmp.unlink(missing_ok=True)
+            raise
+        log.info("cached %d frames of %s in %.1fs: %s", len(self), self.name, time.perf_counter() - t0, self.cache_path)
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        if self.cache_path is None:
+            return self.decode(i)
+        if self._array is None:
+            if not self.cached:
+                self.prepare()
+            self._array = np.load(self.cache_path, mmap_mode="r")
+            if self._array.shape != (len(self), *self.preprocess.shape):
+                raise DataFormatError(f"cache {self.cache_path} has shape {self._array.shape}, expected "
+                                      f"{(len(self), *self.preprocess.shape)}; delete it to rebuild")
+        return self._array[i]
+
+    def __getstate__(self):  # worker processes open their own memory map
+        state = dict(self.__dict__)
+        state["_array"] = None
+        return state
+
+
+# --------------------------------------------------------------------------------------------------
+# Random erasing (NOTES.md section 4.3 corruption)
+# --------------------------------------------------------------------------------------------------
+
+def random_erasing_boxes(n: int, height: int, width: int, generator: torch.Generator,
+                         scale: tuple[float, float] = (0.25, 0.5), ratio: tuple[float, float] = (0.33, 3.0),
+                         attempts: int = 10) -> torch.Tensor:
+    """Rectangles as torchvision's ``RandomErasing`` draws them, ``n`` at once.
+
+    Area fraction ``U[scale]``, aspect ratio (h / w) log-uniform in ``ratio``, position uniform; of
+    ``attempts`` draws the first that fits the image is kept; if none fits, the last draw is
+    clipped to the image, so every sample is erased.
+    Returns: (n, 4) int64 ``[top, left, h, w]``.
+    """
+    area = height * width * (scale[0] + (scale[1] - scale[0]) * torch.rand(n, attempts, generator=generator, dtype=torch.float64))
+    log_r = np.log(ratio[0]) + (np.log(ratio[1]) - np.log(ratio[0])) * torch.rand(n, attempts, generator=generator, dtype=torch.float64)
+    r = torch.exp(log_r)
+    h = torch.sqrt(area * r).round().long()
+    w = torch.sqrt(area / r).round().long()
+    fits = (h < height) & (w < width) & (h > 0) & (w > 0)
+    first = torch.where(fits.any(1), fits.long().argmax(1), torch.full((n,), attempts - 1))
+    rows = torch.arange(n)
+    h = h[rows, first].clamp(1, height)
+    w = w[rows, first].clamp(1, width)
+    u = torch.rand(n, 2, generator=generator, dtype=torch.float64)
+    top = (u[:, 0] * (height - h + 1)).floor().long().clamp(max=height - h)
+    left = (u[:, 1] * (width - w + 1)).floor().long().clamp(max=width - w)
+    return torch.stack([top, left, h, w], 1)
+
+
+# --------------------------------------------------------------------------------------------------
+# The pair dataset
+# --------------------------------------------------------------------------------------------------
+
+class PairDataset(Dataset):
+    """Pairs of frames with their relative rotation.
+
+    Item ``k``: ``{"input": (2C, H, W) float32, "target": (3, 3), "corrupted": () bool}``; the input is
+    the two frames stacked on the channel axis, scaled to [0, 1] and normalised ``(x - mean) / std``.
+    Where ``boxes[k]`` is set (``corrupted[k]``), the same rectangle of both frames is set to 0 (the
+    value 0 of the normalised input, as ``RandomErasing`` applied after normalisation).
+
+    Args:
+        stores: the frame stores the pairs refer to.
+        index: (n, 3) int64 rows ``(store, i, j)``: input ``[frame i, frame j]``.
+        targets: (n, 3, 3) rotation matrices.
+        corrupted: (n,) bool; boxes: (n, 4) ``[top, left, h, w]`` used where corrupted.
+    """
+
+    def __init__(self, stores: Sequence[FrameStore], index: torch.Tensor, targets: torch.Tensor,
+                 mean: float = 0.0, std: float = 1.0, corrupted: torch.Tensor | None = None,
+                 boxes: torch.Tensor | None = None):
+        self.stores = list(stores)
+        self.index = index.long()
+        self.targets = targets.float()
+        n = len(self.index)
+        self.corrupted = corrupted.bool() if corrupted is not None else torch.zeros(n, dtype=torch.bool)
+        self.boxes = boxes.long() if boxes is not None else torch.zeros(n, 4, dtype=torch.long)
+        if not (len(self.targets) == len(self.corrupted) == len(self.boxes) == n):
+            raise ValueError("index, targets, corrupted and boxes must have the same length")
+        self.mean, self.std = float(mean), float(std)
+
+    def __len__(self) -> int:
+        return len(self.index)
+
+    def with_corruption(self, corrupted: torch.Tensor, boxes: torch.Tensor) -> "PairDataset":
+        """The same pairs with other corruption flags and rectangles."""
+        return PairDataset(self.stores, self.index, self.targets, self.mean, self.std, corrupted, boxes)
+
+    def subset(self, rows: torch.Tensor) -> "PairDataset":
+        return PairDataset(self.stores, self.index[rows], self.targets[rows], self.mean, self.std,
+                           self.corrupted[rows], self.boxes[rows])
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        s, i, j = (int(v) for v in self.index[k])
+        store = self.stores[s]
+        pair = np.concatenate([store[i], store[j]], 0)
+        x = torch.from_numpy(pair).float().mul_(1.0 / 255.0)
+        if self.mean != 0.0 or self.std != 1.0:
+            x.sub_(self.mean).div_(self.std)
+        if self.corrupted[k]:
+            top, left, h, w = (int(v) for v in self.boxes[k])
+            x[:, top:top + h, left:left + w] = 0.0
+        return {"input": x, "target": self.targets[k], "corrupted": self.corrupted[k]}
+
+
+def corruption_for(n: int, fraction: float, size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+    """Flags and rectangles that corrupt the last ``round(fraction * n)`` of ``n`` samples.
+
+    Returns: ((n,) bool corrupted, (n, 4) boxes).
+    """
+    n_bad = int(round(fraction * n))
+    corrupted = torch.zeros(n, dtype=torch.bool)
+    if n_bad:
+        corrupted[n - n_bad:] = True
+    boxes = random_erasing_boxes(n, size, size, generator)
+    return corrupted, boxes
+
+
+# --------------------------------------------------------------------------------------------------
+# The common base of the image-pair data modules
+# --------------------------------------------------------------------------------------------------
+
+class ImagePairDataModule(RotationDataModule):
+    """Shared behaviour of KITTI and MAV: loaders over :class:`PairDataset` and named test splits.
+
+    Subclasses fill ``self._train`` (a PairDataset), ``self._val`` and ``self._test_splits`` (an
+    ordered dict name -> PairDataset) in ``setup``.
+    """
+
+    batch_size: int
+    eval_batch_size: int
+    num_workers: int
+    seed: int
+
+    def __init__(self) -> None:
+        super().__init__()
+        self._train: PairDataset | None = None
+        self._val: PairDataset | None = None
+        self._test_splits: dict[str, PairDataset] = {}
+        self._primary_test: str = "test"
+
+    def _loader(self, ds: Dataset, batch_size: int, shuffle: bool) -> DataLoader:
+        g = torch.Generator().manual_seed(int(self.seed)) if shuffle else None
+        return DataLoader(ds, batch_size=batch_size, shuffle=shuffle, generator=g, num_workers=self.num_workers,
+                          persistent_workers=self.num_workers > 0, drop_last=False)
+
+    def prepare_data(self) -> None:
+        self.setup()
+
+    def train_dataloader(self) -> DataLoader:
+        self.setup()
+        return self._loader(self._train, self.batch_size, shuffle=True)
+
+    def val_dataloader(self) -> DataLoader:
+        self.setup()
+        return self._loader(self._val, self.eval_batch_size, shuffle=False)
+
+    def test_dataloader(self) -> DataLoader:
+        """The first test split, with ``corrupt_fraction`` of it corrupted (flags in every batch)."""
+        self.setup()
+        return self._loader(self._test_splits[self._primary_test], self.eval_batch_size, shuffle=False)
+
+    @property
+    def test_split_names(self) -> list[str]:
+        """The names of :meth:`test_dataloaders`, e.g. ``["test"]`` or ``["test", "test_corrupted"]``."""
+        self.setup()
+        return list(self.test_datasets())
+
+    def test_datasets(self) -> dict[str, PairDataset]:
+        """Named test sets: each clean test split under its own name, and, when ``corrupt_fraction > 0``,
+        the same pairs with the last fraction corrupted under ``<name>_corrupted``."""
+        self.setup()
+        return dict(self._test_splits)
+
+    def test_dataloaders(self) -> dict[str, DataLoader]:
+        return {k: self._loader(v, self.eval_batch_size, shuffle=False) for k, v in self.test_datasets().items()}
+
+
+
+def named_test_splits(name: str, clean: PairDataset, corrupt_fraction: float, size: int,
+                      generator: torch.Generator) -> dict[str, PairDataset]:
+    """``{name: clean}``, plus ``{name + "_corrupted": ...}`` when ``corrupt_fraction > 0``."""
+    out = {name: clean}
+    if corrupt_fraction > 0:
+        corrupted, boxes = corruption_for(len(clean), corrupt_fraction, size, generator)
+        out[f"{name}_corrupted"] = clean.with_corruption(corrupted, boxes)
+    return out
+
+
+def normalise_seq_id(key: str, value, width: int = 2) -> str:
+    """A sequence id as a string; ints (``data.test_seq=5`` or YAML's ``05``) become zero-padded."""
+    if isinstance(value, bool):
+        raise ValueError(f"{key} must be a sequence name like \"00\", got {value!r}")
+    if isinstance(value, (int, np.integer)):
+        return f"{int(value):0{width}d}"
+    if isinstance(value, str) and value.strip():
+        return value.strip()
+    raise ValueError(f"{key} must be a sequence name like \"00\", got {value!r}")

@@ -1,0 +1,363 @@
+"""ShapeNet point clouds rotated by random rotations (NOTES.md section 4.2, Zhou et al. 2019).
+
+``data.root`` alone decides what is read; the layout is detected in this order:
+
+1. The point-cloud benchmark of Zhou et al. as published: ``<root>/points/*.pts`` (training) and
+   ``<root>/points_test/*.pts`` (held out), text, one ``x y z`` per line (``.xyz`` files too).
+2. ShapeNetCore meshes: ``<root>/<synset>/<model_id>/models/model_normalized.obj`` (or ``root`` a
+   synset folder: ``<root>/<model_id>/models/model_normalized.obj``).
+3. A folder of single mesh files ``<root>/*.obj|*.off|*.ply``.
+
+Meshes are sampled uniformly on their surface (trimesh, ``mesh_points`` points, seeded) and the
+samples are cached in ``<cache_dir>/shapenet_meshes_<hash>.npy``, so a second run does not resample;
+with ``normalize_meshes`` single mesh files are centred and scaled to a unit bounding-box diagonal
+(as ShapeNetCore's ``model_normalized``). Meshes have no published split: the models are ordered by a
+hash of their relative path and the last ``test_fraction`` of that order is held out. Parsed text
+clouds are cached too (``shapenet_points_<hash>.npy``: parsing 2.7k files takes seconds).
+``cache_dir`` default: ``<root>/.rotlearn_cache``, or ``~/.cache/rotlearn/...`` if root is read-only.
+
+Points per cloud (``n_points``): ``null`` (default) keeps the first half of each cloud's points, as
+the authors do (clouds keep their own sizes, 800-1450 points in the airplane benchmark); an integer
+keeps the first ``n_points`` of every cloud (a cloud with fewer points fails, naming its file).
+
+Protocol: one training iteration (batch) is one random training cloud rotated by
+``rotations_per_batch`` (10) rotations ``Exp(a)``, ``a ~ N(0, I)``; ``batches_per_epoch`` (200) per
+epoch, drawn afresh every epoch from ``(seed, epoch, rank)``. Test: ``test_rotations`` (100)
+rotations of every held-out cloud, fixed by the seed, in batches of at most ``eval_batch_size``
+rotations of one cloud. Validation: ``val_rotations`` rotations of the first ``n_val_clouds``
+held-out clouds (the paper reports test error per epoch). Input: the original and the rotated
+cloud side by side, ``(N, 6) = [p_i, R p_i]``; target ``R``.
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Dataset, IterableDataset
+
+from rotlearn.data.base import DATAMODULES, RotationDataModule, check_positive_int, check_range, stream_generator
+from rotlearn.data.images import DataFormatError, default_cache_dir
+from rotlearn.so3 import rotvec_to_rotmat
+
+log = logging.getLogger(__name__)
+
+TRAIN_STREAM, VAL_STREAM, TEST_STREAM, MESH_STREAM = 0, 1, 2, 4
+POINT_SUFFIXES = (".pts", ".xyz")
+MESH_SUFFIXES = (".obj", ".off", ".ply")
+SHAPENET_MESH = Path("models") / "model_normalized.obj"
+
+
+def parse_point_file(path: Path) -> np.ndarray:
+    """A text cloud, one ``x y z`` per line. Returns: (n, 3) float32."""
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise DataFormatError(f"point cloud {path} cannot be read: {e.strerror}") from None
+    try:
+        values = np.array(raw.split(), dtype=np.float32)
+    except ValueError:
+        values = None
+    if values is None or len(values) % 3 or not np.all(np.isfinite(values)):
+        for line_no, line in enumerate(raw.decode(errors="replace").splitlines(), 1):  # slow path: find the line
+            fields = line.split()
+            if not fields:
+                continue
+            if len(fields) != 3:
+                raise DataFormatError(f"{path} line {line_no}: expected 3 values 'x y z', found {len(fields)}")
+            try:
+                if not all(np.isfinite(float(v)) for v in fields):
+                    raise ValueError
+            except ValueError:
+                raise DataFormatError(f"{path} line {line_no}: not a finite number in {line.strip()!r}") from None
+        raise DataFormatError(f"{path}: malformed point cloud")
+    if len(values) == 0:
+        raise DataFormatError(f"point cloud {path} is empty")
+    return values.reshape(-1, 3)
+
+
+def _files_digest(files: list[Path], extra: str) -> str:
+    h = hashlib.sha1(extra.encode())
+    for p in files:
+        st = p.stat()
+        h.update(f"{p.resolve()}|{st.st_size}|{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:12]
+
+
+def _save_atomic(path: Path, **arrays: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f"{path.stem}.{os.getpid()}.partial.npz")
+    np.savez(tmp, **arrays)
+    os.replace(tmp, path)
+
+
+class Clouds:
+    """Ragged clouds in one tensor: cloud ``i`` is ``points[offsets[i]:offsets[i + 1]]``."""
+
+    def __init__(self, points: torch.Tensor, sizes: torch.Tensor, files: list[Path]):
+        self.points = points
+        self.sizes = sizes.long()
+        self.offsets = torch.cat([torch.zeros(1, dtype=torch.long), self.sizes.cumsum(0)])
+        self.files = files
+
+    def __len__(self) -> int:
+        return len(self.sizes)
+
+    def __getitem__(self, i: int) -> torch.Tensor:
+        return self.points[self.offsets[i]:self.offsets[i + 1]]
+
+    def truncated(self, n_points: int | None) -> "Clouds":
+        """The first ``n_points`` of every cloud, or (``None``) the first half of each."""
+        keep = self.sizes // 2 if n_points is None else torch.full_like(self.sizes, n_points)
+        short = torch.nonzero(self.sizes < keep).flatten()
+        if len(short):
+            i = int(short[0])
+            raise DataFormatError(f"data.n_points={n_points} but {self.files[i]} has {int(self.sizes[i])} points "
+                                  f"({len(short)} clouds have fewer)")
+        if torch.any(keep < 1):
+            i = int(torch.nonzero(keep < 1).flatten()[0])
+            raise DataFormatError(f"{self.files[i]} has too few points ({int(self.sizes[i])})")
+        parts = [self[i][:int(keep[i])] for i in range(len(self))]
+        return Clouds(torch.cat(parts), keep, self.files)
+
+
+def load_point_files(files: list[Path], cache_dir: Path | None) -> Clouds:
+    """Parse text clouds (from the cache when it is current)."""
+    cache = cache_dir / f"shapenet_points_{_files_digest(files, 'points-v1')}.npz" if cache_dir else None
+    if cache is not None and cache.is_file():
+        with np.load(cache) as z:
+            return Clouds(torch.from_numpy(z["points"]), torch.from_numpy(z["sizes"]), files)
+    t0 = time.perf_counter()
+    arrays = [parse_point_file(f) for f in files]
+    points = np.concatenate(arrays)
+    sizes = np.array([len(a) for a in arrays], dtype=np.int64)
+    log.info("parsed %d point clouds (%d points) in %.1fs", len(files), len(points), time.perf_counter() - t0)
+    if cache is not None:
+        _save_atomic(cache, points=points, sizes=sizes)
+    return Clouds(torch.from_numpy(points), torch.from_numpy(sizes), files)
+
+
+def sample_meshes(files: list[Path], n: int, seed: int, normalize: bool, cache_dir: Path | None) -> Clouds:
+    """``n`` surface samples of each mesh (trimesh), cached."""
+    digest = _files_digest(files, f"mesh-v1|{n}|{seed}|{normalize}")
+    cache = cache_dir / f"shapenet_meshes_{digest}.npz" if cache_dir else None
+    if cache is not None and cache.is_file():
+        with np.load(cache) as z:
+            return Clouds(torch.from_numpy(z["points"]), torch.from_numpy(z["sizes"]), files)
+    import trimesh
+
+    t0 = time.perf_counter()
+    out = np.empty((len(files), n, 3), dtype=np.float32)
+    for i, f in enumerate(files):
+        try:
+            mesh = trimesh.load(f, force="mesh", process=False)
+        except Exception as e:  # trimesh raises many types for bad files
+            raise DataFormatError(f"mesh {f} cannot be read: {type(e).__name__}: {e}") from None
+        if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0 or not mesh.area > 0:
+            raise DataFormatError(f"mesh {f} has no surface to sample (no faces or zero area)")
+        rng_seed = int(np.random.SeedSequence([seed, MESH_STREAM, i]).generate_state(1)[0])
+        pts, _ = trimesh.sample.sample_surface(mesh, n, seed=rng_seed)
+        pts = np.asarray(pts, dtype=np.float64)
+        if normalize:
+            lo, hi = mesh.bounds
+            pts = (pts - (lo + hi) / 2) / max(float(np.linalg.norm(hi - lo)), 1e-12)
+        out[i] = pts
+    log.info("sampled %d points on each of %d meshes in %.1fs", n, len(files), time.perf_counter() - t0)
+    sizes = np.full(len(files), n, dtype=np.int64)
+    points = out.reshape(-1, 3)
+    if cache is not None:
+        _save_atomic(cache, points=points, sizes=sizes)
+    return Clouds(torch.from_numpy(points), torch.from_numpy(sizes), files)
+
+
+def detect_layout(root: Path) -> tuple[str, list[Path], list[Path]]:
+    """``(layout, train files, test files)``; layout is ``benchmark``, ``shapenetcore`` or ``meshes``
+    (for the mesh layouts the test files are empty: the split is made by the caller)."""
+    def listed(folder: Path, suffixes) -> list[Path]:
+        return sorted(p for p in folder.iterdir() if p.suffix.lower() in suffixes and p.is_file())
+
+    if (root / "points").is_dir() or (root / "points_test").is_dir():
+        for sub in ("points", "points_test"):
+            if not (root / sub).is_dir():
+                raise DataFormatError(f"ShapeNet benchmark layout: {root / sub} not found (both points/ and "
+                                      f"points_test/ are needed)")
+        train, test = listed(root / "points", POINT_SUFFIXES), listed(root / "points_test", POINT_SUFFIXES)
+        for sub, files in (("points", train), ("points_test", test)):
+            if not files:
+                raise DataFormatError(f"ShapeNet benchmark layout: no .pts or .xyz files in {root / sub}")
+        return "benchmark", train, test
+    core = sorted(root.glob(f"*/*/{SHAPENET_MESH.as_posix()}")) or sorted(root.glob(f"*/{SHAPENET_MESH.as_posix()}"))
+    if core:
+        return "shapenetcore", core, []
+    meshes = listed(root, MESH_SUFFIXES)
+    if meshes:
+        return "meshes", meshes, []
+    raise DataFormatError(
+        f"data.root {root}: no point clouds or meshes found. Looked for {root}/points/*.pts|*.xyz with "
+        f"{root}/points_test/ (the Zhou et al. benchmark), {root}/<synset>/<model_id>/{SHAPENET_MESH} "
+        f"(ShapeNetCore), and {root}/*.obj|*.off|*.ply (single meshes)")
+
+
+def split_by_hash(files: list[Path], root: Path, test_fraction: float) -> tuple[list[Path], list[Path]]:
+    """A deterministic split independent of the file system's order: sort by a hash of the path."""
+    keyed = sorted(files, key=lambda p: hashlib.sha1(p.relative_to(root).as_posix().encode()).hexdigest())
+    n_test = max(1, int(round(test_fraction * len(keyed))))
+    if n_test >= len(keyed):
+        raise DataFormatError(f"{root}: {len(keyed)} meshes are too few for a train/test split "
+                              f"(data.test_fraction={test_fraction})")
+    return sorted(keyed[:-n_test]), sorted(keyed[-n_test:])
+
+
+def rotated_pairs(cloud: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
+    """(N, 3) cloud, (B, 3, 3) rotations -> (B, N, 6) ``[p_i, R p_i]``."""
+    p = cloud.expand(len(R), *cloud.shape)
+    return torch.cat([p, p @ R.mT], -1)
+
+
+class _TrainEpoch(IterableDataset):
+    def __init__(self, module: "ShapeNetDataModule"):
+        self.module = module
+        self._epochs_started = 0
+
+    def __len__(self) -> int:
+        return self.module.batches_per_epoch
+
+    def __iter__(self):
+        m = self.module
+        trainer = m.trainer
+        epoch = trainer.current_epoch if trainer is not None else self._epochs_started
+        rank = trainer.global_rank if trainer is not None else 0
+        self._epochs_started += 1
+        g = stream_generator(m.seed, TRAIN_STREAM, epoch, rank)
+        nb, nr = m.batches_per_epoch, m.rotations_per_batch
+        clouds = torch.randint(len(m.train_clouds), (nb,), generator=g)
+        R = rotvec_to_rotmat(torch.randn(nb, nr, 3, generator=g))
+        for b in range(nb):
+            yield {"input": rotated_pairs(m.train_clouds[int(clouds[b])], R[b]), "target": R[b]}
+
+
+class _FixedRotations(Dataset):
+    """Item ``k``: up to ``chunk`` of the fixed rotations of one cloud, as one batch."""
+
+    def __init__(self, clouds: Clouds, R: torch.Tensor, chunk: int):
+        self.clouds, self.R = clouds, R  # R: (n_clouds, n_rot, 3, 3)
+        per = -(-R.shape[1] // chunk)
+        self.items = [(c, j * chunk, min((j + 1) * chunk, R.shape[1])) for c in range(R.shape[0]) for j in range(per)]
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
+        c, a, b = self.items[k]
+        R = self.R[c, a:b]
+        return {"input": rotated_pairs(self.clouds[c], R), "target": R, "cloud": torch.full((b - a,), c)}
+
+
+@DATAMODULES.register("shapenet")
+class ShapeNetDataModule(RotationDataModule):
+    """Rotated ShapeNet point clouds (see the module docstring).
+
+    Args:
+        root: the dataset folder (layout detected).
+        n_points: points per cloud; ``None``: the first half of each cloud's points.
+        rotations_per_batch, batches_per_epoch: training protocol (paper: 10, 200).
+        test_rotations: rotations per held-out cloud at test (paper: 100).
+        val_rotations, n_val_clouds: the validation set (held-out clouds; ``n_val_clouds`` null: all).
+        eval_batch_size: most rotations of one cloud in a validation/test batch.
+        mesh_points, normalize_meshes, test_fraction: mesh layouts only.
+        cache, cache_dir: caches of parsed clouds and mesh samples.
+        seed: seeds every stream.
+    """
+
+    def __init__(self, root: str | None = None, n_points: int | None = None, rotations_per_batch: int = 10,
+                 batches_per_epoch: int = 200, test_rotations: int = 100, val_rotations: int = 10,
+                 n_val_clouds: int | None = 50, eval_batch_size: int = 50, mesh_points: int = 2500,
+                 normalize_meshes: bool = True, test_fraction: float = 0.15, cache: bool = True,
+                 cache_dir: str | None = None, seed: int = 0):
+        super().__init__()
+        if root is None or str(root).strip() in ("", "???"):
+            raise ValueError("data.root must be set to a ShapeNet folder (points/ + points_test/, or meshes)")
+        self.root = Path(root).expanduser()
+        if not self.root.is_dir():
+            raise DataFormatError(f"data.root: ShapeNet folder {self.root} not found")
+        self.n_points = None if n_points is None else check_positive_int("data.n_points", n_points)
+        self.rotations_per_batch = check_positive_int("data.rotations_per_batch", rotations_per_batch)
+        self.batches_per_epoch = check_positive_int("data.batches_per_epoch", batches_per_epoch)
+        self.test_rotations = check_positive_int("data.test_rotations", test_rotations)
+        self.val_rotations = check_positive_int("data.val_rotations", val_rotations)
+        self.n_val_clouds = None if n_val_clouds is None else check_positive_int("data.n_val_clouds", n_val_clouds)
+        self.eval_batch_size = check_positive_int("data.eval_batch_size", eval_batch_size)
+        self.mesh_points = check_positive_int("data.mesh_points", mesh_points)
+        self.normalize_meshes = bool(normalize_meshes)
+        self.test_fraction = check_range("data.test_fraction", test_fraction, 0.0, 1.0, low_open=True, high_open=True)
+        self.cache_dir = (Path(cache_dir).expanduser() if cache_dir else default_cache_dir(self.root)) if cache else None
+        self.seed = int(seed)
+        self.layout, self.train_files, self.test_files = detect_layout(self.root)
+        if self.layout != "benchmark":
+            self.train_files, self.test_files = split_by_hash(self.train_files, self.root, self.test_fraction)
+        self.train_clouds: Clouds | None = None
+        self.test_clouds: Clouds | None = None
+
+    @property
+    def input_shape(self) -> tuple[int, int]:
+        """``(N, 6)``; with ``n_points`` null, N is the smallest cloud's size (loads the clouds)."""
+        if self.n_points is not None:
+            return (self.n_points, 6)
+        self.setup()
+        return (int(min(self.train_clouds.sizes.min(), self.test_clouds.sizes.min())), 6)
+
+    def _load(self, files: list[Path]) -> Clouds:
+        if self.layout == "benchmark":
+            return load_point_files(files, self.cache_dir)
+        return sample_meshes(files, self.mesh_points, self.seed, self.normalize_meshes and self.layout == "meshes",
+                             self.cache_dir)
+
+    def prepare_data(self) -> None:
+        self.setup()
+
+    def setup(self, stage: str | None = None) -> None:
+        if self.train_clouds is not None:
+            return
+        if self.layout == "benchmark":
+            everything = self._load(self.train_files + self.test_files)
+            n = len(self.train_files)
+            full_train = Clouds(everything.points[:int(everything.offsets[n])], everything.sizes[:n], self.train_files)
+            full_test = Clouds(everything.points[int(everything.offsets[n]):], everything.sizes[n:], self.test_files)
+        else:
+            everything = self._load(self.train_files + self.test_files)
+            n = len(self.train_files)
+            full_train = Clouds(everything.points[:n * self.mesh_points], everything.sizes[:n], self.train_files)
+            full_test = Clouds(everything.points[n * self.mesh_points:], everything.sizes[n:], self.test_files)
+        self.train_clouds = full_train.truncated(self.n_points)
+        self.test_clouds = full_test.truncated(self.n_points)
+        g = stream_generator(self.seed, TEST_STREAM)
+        self._test_R = rotvec_to_rotmat(torch.randn(len(self.test_clouds), self.test_rotations, 3, generator=g))
+        n_val = len(self.test_clouds) if self.n_val_clouds is None else min(self.n_val_clouds, len(self.test_clouds))
+        g = stream_generator(self.seed, VAL_STREAM)
+        self._val_R = rotvec_to_rotmat(torch.randn(n_val, self.val_rotations, 3, generator=g))
+        log.info("ShapeNet (%s layout): %d training and %d held-out clouds, %d-%d points each", self.layout,
+                 len(self.train_clouds), len(self.test_clouds), int(self.train_clouds.sizes.min()),
+                 int(self.train_clouds.sizes.max()))
+
+    def train_dataloader(self) -> DataLoader:
+        self.setup()
+        return DataLoader(_TrainEpoch(self), batch_size=None)
+
+    def val_dataloader(self) -> DataLoader:
+        self.setup()
+        return DataLoader(_FixedRotations(self.test_clouds, self._val_R, self.eval_batch_size), batch_size=None)
+
+    def test_dataloader(self) -> DataLoader:
+        self.setup()
+        return DataLoader(_FixedRotations(self.test_clouds, self._test_R, self.eval_batch_size), batch_size=None)
+
+    @property
+    def test_split_names(self) -> list[str]:
+        return ["test"]
+
+    def test_dataloaders(self) -> dict[str, DataLoader]:
+        return {"test": self.test_dataloader()}

@@ -1,0 +1,49 @@
+"""The image-pair CNN of the paper's KITTI and MAV experiments (NOTES.md section 4.3)."""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+from torch import nn
+
+from rotlearn.models.registry import MODELS
+
+
+@MODELS.register("cnn")
+class CNN(nn.Module):
+    """Conv2d(k3, s2, p1) + PReLU units, flatten, Linear-hidden, PReLU, Linear-out.
+
+    Input: (B, C, H, W), the two frames of a pair stacked on the channel axis.
+    Output: (B, out_dim).
+
+    Args:
+        out_dim: outputs (the representation's number of parameters).
+        input_shape: (C, H, W) of one sample, from the data module; the width of the flattened
+            features is computed from it, so any image size works (e.g. 64 for quick CPU runs).
+        channels: output channels of the conv units (paper: 64, 128, 256, 512, 1024, 1024, 1024).
+        hidden: width of the hidden linear layer (paper: 512).
+    """
+
+    def __init__(self, out_dim: int, input_shape: Sequence[int],
+                 channels: Sequence[int] = (64, 128, 256, 512, 1024, 1024, 1024), hidden: int = 512):
+        super().__init__()
+        input_shape = tuple(int(v) for v in input_shape)
+        if len(input_shape) != 3 or min(input_shape) <= 0:
+            raise ValueError(f"CNN needs input_shape (C, H, W) with positive sizes, got {input_shape}")
+        if out_dim <= 0 or hidden <= 0 or not channels:
+            raise ValueError(f"CNN needs out_dim > 0, hidden > 0 and conv channels, got {out_dim}, {hidden}, {channels}")
+        c, h, w = input_shape
+        layers: list[nn.Module] = []
+        for width in channels:
+            layers += [nn.Conv2d(c, int(width), kernel_size=3, stride=2, padding=1), nn.PReLU()]
+            c = int(width)
+            h, w = (h - 1) // 2 + 1, (w - 1) // 2 + 1
+        self.features = nn.Sequential(*layers, nn.Flatten())
+        self.flat_dim = c * h * w
+        self.head = nn.Sequential(nn.Linear(self.flat_dim, hidden), nn.PReLU(), nn.Linear(hidden, out_dim))
+        self.input_shape = input_shape
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if x.ndim != 4 or tuple(x.shape[1:]) != self.input_shape:
+            raise ValueError(f"CNN expects (B, {', '.join(map(str, self.input_shape))}) images, got {tuple(x.shape)}")
+        return self.head(self.features(x))

@@ -1,0 +1,247 @@
+"""Write small demo datasets in the KITTI odometry and EuRoC (MAV) layouts from real photographs.
+
+Each sequence is a pinhole camera that only rotates, looking at one photograph (scikit-image's
+sample images, or the images in ``--images DIR``): the photograph is the view of a reference camera
+``K_src`` with the world's orientation, and frame ``k`` with orientation ``R_wk`` (camera-to-world)
+is the homography ``x_src ~ K_src R_wk K^-1 x_k`` of that view (cv2.warpPerspective). The relative
+rotations are therefore exact. Orientations are a bounded random walk, mostly yaw (a few degrees
+between consecutive frames, as in KITTI), small pitch and roll.
+
+Usage::
+
+    python scripts/make_demo_data.py --out demo_data          # demo_data/kitti and demo_data/euroc
+    python train.py data=kitti data.root=demo_data/kitti data.image_size=64
+    python train.py data=mav data.root=demo_data/euroc data.image_size=64
+
+KITTI: sequences 00, 02, 05, 06, 07, 08, 09, 10 (the paper's), ``image_2`` colour and ``image_0``
+grey, ``times.txt`` and ``poses/NN.txt`` (3x4 camera-to-world, translation 0).
+EuRoC: sequences ``outdoor_01``, ``indoor_01``, ``transition_01`` (``conf/experiment/mav_fig8.yaml``
+uses these names), grey ``cam0`` frames at 20 Hz, ``sensor.yaml`` with a non-identity ``T_BS``, and a
+ground-truth csv (body pose, quaternions w-first) whose timestamps jitter by up to 3 ms around the
+camera's, with extra rows half-way between frames and none for the first frames (so the loader's
+nearest-timestamp matching and its count of unmatched frames are exercised).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+SAMPLE_IMAGES = ("astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry", "hubble_deep_field",
+                 "camera", "grass", "gravel", "brick", "moon", "coins")
+KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
+EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
+# A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
+T_BS = np.array([[0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975],
+                 [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768],
+                 [-0.0257744366974, 0.00375618835797, 0.999660727178, 0.00981073058949],
+                 [0.0, 0.0, 0.0, 1.0]])
+
+
+def load_images(folder: str | None) -> list[np.ndarray]:
+    """RGB uint8 source images: every image in ``folder``, or scikit-image's sample photographs."""
+    images = []
+    if folder:
+        for p in sorted(Path(folder).iterdir()):
+            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+            if img is not None:
+                images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        if not images:
+            raise SystemExit(f"no readable images in {folder}")
+        return images
+    import skimage.data
+
+    for name in SAMPLE_IMAGES:
+        img = getattr(skimage.data, name)()
+        if img.ndim == 2:
+            img = np.repeat(img[..., None], 3, -1)
+        images.append(np.ascontiguousarray(img[..., :3]).astype(np.uint8))
+    return images
+
+
+def axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    R = np.zeros((*np.shape(angle), 3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R[..., axis, axis] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    R[..., i, j] = -s
+    R[..., j, i] = s
+    return R
+
+
+def random_walk_orientations(n: int, rng: np.random.Generator, yaw_step_deg: float = 3.0,
+                             yaw_max_deg: float = 14.0) -> np.ndarray:
+    """(n, 3, 3) camera-to-world rotations of a camera (x right, y down, z forward) that pans.
+
+    Yaw (about y) walks with steps ~ N(0, yaw_step) reflected at +-yaw_max; pitch and roll walk with
+    small steps inside +-4 and +-2 degrees.
+    """
+    bounds = np.radians([yaw_max_deg, 4.0, 2.0])
+    steps = np.radians([yaw_step_deg, 0.6, 0.3])
+    angles = np.zeros((n, 3))
+    a = rng.uniform(-0.5, 0.5, 3) * bounds
+    for k in range(n):
+        angles[k] = a
+        a = a + rng.normal(0.0, steps)
+        for d in range(3):  # reflect at the bounds
+            if a[d] > bounds[d]:
+                a[d] = 2 * bounds[d] - a[d]
+            elif a[d] < -bounds[d]:
+                a[d] = -2 * bounds[d] - a[d]
+    yaw, pitch, roll = angles.T
+    return axis_rotation(1, yaw) @ axis_rotation(0, pitch) @ axis_rotation(2, roll)
+
+
+def intrinsics(width: int, height: int, hfov_deg: float) -> np.ndarray:
+    f = (width / 2) / math.tan(math.radians(hfov_deg) / 2)
+    return np.array([[f, 0, (width - 1) / 2], [0, f, (height - 1) / 2], [0, 0, 1.0]])
+
+
+def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_deg: float = 50.0,
+           src_hfov_deg: float = 84.0) -> list[np.ndarray]:
+    """Views of ``src`` by a rotating pinhole camera. ``R_w``: (n, 3, 3) camera-to-world."""
+    hs, ws = src.shape[:2]
+    K_src = intrinsics(ws, hs, src_hfov_deg)
+    K = intrinsics(width, height, view_hfov_deg)
+    K_inv = np.linalg.inv(K)
+    frames = []
+    for R in R_w:
+        H = K_src @ R @ K_inv  # frame pixel -> source pixel
+        frames.append(cv2.warpPerspective(src, H, (width, height), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                          borderMode=cv2.BORDER_REFLECT101))
+    return frames
+
+
+def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
+                width: int = 320, height: int = 120) -> None:
+    (out / "poses").mkdir(parents=True, exist_ok=True)
+    for s, seq in enumerate(KITTI_SEQUENCES):
+        R_w = random_walk_orientations(n_frames, rng)
+        frames = render(images[s % len(images)], R_w, width, height)
+        seq_dir = out / "sequences" / seq
+        for cam in ("image_2", "image_0"):
+            (seq_dir / cam).mkdir(parents=True, exist_ok=True)
+        for k, f in enumerate(frames):
+            cv2.imwrite(str(seq_dir / "image_2" / f"{k:06d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2BGR))
+            cv2.imwrite(str(seq_dir / "image_0" / f"{k:06d}.png"), cv2.cvtColor(f, cv2.COLOR_RGB2GRAY))
+        (seq_dir / "times.txt").write_text("".join(f"{0.1036 * k:e}\n" for k in range(n_frames)))
+        T = np.concatenate([R_w, np.zeros((n_frames, 3, 1))], -1).reshape(n_frames, 12)
+        np.savetxt(out / "poses" / f"{seq}.txt", T, fmt="%.9e")
+    print(f"KITTI layout: {len(KITTI_SEQUENCES)} sequences x {n_frames} frames ({width}x{height}) in {out}")
+
+
+def rotmat_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) -> (n, 4) unit quaternions, w first (EuRoC's order), w >= 0."""
+    q = np.empty((len(R), 4))
+    for i, M in enumerate(R):
+        t = np.trace(M)
+        if t > 0:
+            s = 2 * math.sqrt(1 + t)
+            q[i] = [s / 4, (M[2, 1] - M[1, 2]) / s, (M[0, 2] - M[2, 0]) / s, (M[1, 0] - M[0, 1]) / s]
+        else:
+            a = int(np.argmax(np.diag(M)))
+            b, c = (a + 1) % 3, (a + 2) % 3
+            s = 2 * math.sqrt(1 + M[a, a] - M[b, b] - M[c, c])
+            v = np.zeros(3)
+            v[a] = s / 4
+            v[b] = (M[b, a] + M[a, b]) / s
+            v[c] = (M[c, a] + M[a, c]) / s
+            q[i] = [(M[c, b] - M[b, c]) / s, *v]
+    return q * np.where(q[:, :1] < 0, -1.0, 1.0)
+
+
+def slerp_mid(R1: np.ndarray, R2: np.ndarray) -> np.ndarray:
+    """The rotation half-way between R1 and R2."""
+    D = R1.T @ R2
+    angle = math.acos(max(-1.0, min(1.0, (np.trace(D) - 1) / 2)))
+    if angle < 1e-9:
+        return R1.copy()
+    axis = np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]]) / (2 * math.sin(angle))
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    h = angle / 2
+    return R1 @ (np.eye(3) + math.sin(h) * K + (1 - math.cos(h)) * K @ K)
+
+
+def write_sensor_yaml(path: Path, width: int, height: int) -> None:
+    rows = ",\n         ".join(", ".join(f"{v:.12g}" for v in r) for r in T_BS)
+    path.write_text(f"""%YAML:1.0
+# General sensor definitions.
+sensor_type: camera
+comment: rotlearn demo cam0 (rendered)
+
+# Sensor extrinsics wrt. the body-frame.
+T_BS:
+  cols: 4
+  rows: 4
+  data: [{rows}]
+
+# Camera specific definitions.
+rate_hz: 20
+resolution: [{width}, {height}]
+camera_model: pinhole
+distortion_model: radial-tangential
+distortion_coefficients: [0.0, 0.0, 0.0, 0.0]
+""")
+
+
+def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
+                width: int = 188, height: int = 120, n_unmatched: int = 3) -> None:
+    R_bs = T_BS[:3, :3]
+    t0 = 1403636579763555584
+    for s, seq in enumerate(EUROC_SEQUENCES):
+        R_wc = random_walk_orientations(n_frames, rng)
+        src = cv2.cvtColor(images[(s + 3) % len(images)], cv2.COLOR_RGB2GRAY)
+        frames = render(src, R_wc, width, height, view_hfov_deg=60.0)
+        cam = out / seq / "mav0" / "cam0"
+        (cam / "data").mkdir(parents=True, exist_ok=True)
+        times = t0 + s * 10**12 + np.arange(n_frames, dtype=np.int64) * 50_000_000
+        lines = ["#timestamp [ns],filename"]
+        for k, f in enumerate(frames):
+            cv2.imwrite(str(cam / "data" / f"{times[k]}.png"), f)
+            lines.append(f"{times[k]},{times[k]}.png")
+        (cam / "data.csv").write_text("\n".join(lines) + "\n")
+        write_sensor_yaml(cam / "sensor.yaml", width, height)
+        R_wb = R_wc @ R_bs.T  # R_wc = R_wb R_bs
+        gt_t, gt_R = [], []
+        for k in range(n_unmatched, n_frames):
+            gt_t.append(int(times[k] + rng.integers(-3_000_000, 3_000_001)))
+            gt_R.append(R_wb[k])
+            if k + 1 < n_frames:
+                gt_t.append(int(times[k] + 25_000_000))
+                gt_R.append(slerp_mid(R_wb[k], R_wb[k + 1]))
+        q = rotmat_to_quat_wxyz(np.stack(gt_R))
+        gt = out / seq / "mav0" / "state_groundtruth_estimate0"
+        gt.mkdir(parents=True, exist_ok=True)
+        header = ("#timestamp, p_RS_R_x [m], p_RS_R_y [m], p_RS_R_z [m], q_RS_w [], q_RS_x [], q_RS_y [], q_RS_z [], "
+                  "v_RS_R_x [m s^-1], v_RS_R_y [m s^-1], v_RS_R_z [m s^-1], b_w_RS_S_x [rad s^-1], "
+                  "b_w_RS_S_y [rad s^-1], b_w_RS_S_z [rad s^-1], b_a_RS_S_x [m s^-2], b_a_RS_S_y [m s^-2], "
+                  "b_a_RS_S_z [m s^-2]")
+        rows = [header]
+        for t, qi in zip(gt_t, q):
+            rows.append(",".join([str(t), "0.0", "0.0", "0.0", *(f"{v:.12f}" for v in qi), *(["0.0"] * 9)]))
+        (gt / "data.csv").write_text("\n".join(rows) + "\n")
+    print(f"EuRoC layout: {len(EUROC_SEQUENCES)} sequences x {n_frames} frames ({width}x{height}) in {out}")
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--out", default="demo_data", help="output folder (gets kitti/ and euroc/)")
+    p.add_argument("--images", default=None, help="folder of your own photographs (default: scikit-image's)")
+    p.add_argument("--frames", type=int, default=100, help="frames per KITTI sequence")
+    p.add_argument("--mav-frames", type=int, default=200, help="frames per EuRoC sequence")
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args()
+    rng = np.random.default_rng(a.seed)
+    images = load_images(a.images)
+    out = Path(a.out)
+    write_kitti(out / "kitti", images, a.frames, rng)
+    write_euroc(out / "euroc", images, a.mav_frames, rng)
+
+
+if __name__ == "__main__":
+    main()

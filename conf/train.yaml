@@ -13,6 +13,7 @@ defaults:
   - paths: default
   - hydra: default
   - experiment: null
+  - hparams_search: null
   - debug: null
 
 # Names the output folder: outputs/<task_name>/...
@@ -30,6 +31,9 @@ autoencoder:
   widths: [32, 64, 128, 256]    # task=autoencoder: channels of the encoder stages
 # Resume: a checkpoint path, or `last` for <run dir>/checkpoints/last.ckpt.
 ckpt_path: null
+# A training batch with NaN/Inf inputs, targets, loss or gradients: `error` stops with a message naming
+# the batch; `skip` skips it and counts it in train/skipped_batches (weights are never updated with NaN/Inf).
+nonfinite: error
 # Evaluate the final model on the test set after training.
 test: true
 # Metric that train.py returns to a sweeper (e.g. Optuna).

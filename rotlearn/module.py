@@ -23,6 +23,20 @@ def error_summary(err_deg: torch.Tensor, prefix: str) -> dict[str, float]:
             f"{prefix}/err_p10_deg": q[0].item(), f"{prefix}/err_p90_deg": q[2].item()}
 
 
+def dedupe_by_index(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """Per-sample outputs gathered from all ranks -> each dataset sample once, in dataset order.
+
+    ``outputs["index"]`` (N,) is the dataset index of each row (``TensorDictDataset`` items carry it);
+    rows with a repeated index (the padding of ``DistributedSampler``) are dropped.
+    """
+    index = outputs["index"].long()
+    order = torch.argsort(index, stable=True)
+    keep = torch.ones_like(order, dtype=torch.bool)
+    keep[1:] = index[order][1:] != index[order][:-1]
+    rows = order[keep]
+    return {k: v[rows] for k, v in outputs.items()}
+
+
 class RotationModule(L.LightningModule):
     """Trains network ``model`` to output representation ``rep`` of the target rotation under ``loss``.
 
@@ -70,17 +84,29 @@ class RotationModule(L.LightningModule):
         return loss, err, pred
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        loss, err, _ = self._step(batch)
+        guard = getattr(self, "nonfinite_guard", None)  # rotlearn.guard.NonFiniteGuard: raises or skips
+        if guard is not None and guard.check_batch(self, batch, batch_idx):
+            return guard.skipped_loss(self)
+        try:
+            loss, err, _ = self._step(batch)
+        except ValueError as error:
+            if guard is None or not guard.check_error(self, error, batch_idx):
+                raise
+            return guard.skipped_loss(self)
         loss = loss.mean()
+        if guard is not None and guard.check_loss(self, loss, batch_idx):
+            return guard.skipped_loss(self)
         n = len(err)
-        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=n)
-        self.log("train/err_mean_deg", err.mean(), on_step=False, on_epoch=True, prog_bar=True, batch_size=n)
+        sync = self.trainer.world_size > 1  # epoch averages over all ranks' batches
+        self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=n, sync_dist=sync)
+        self.log("train/err_mean_deg", err.mean(), on_step=False, on_epoch=True, prog_bar=True, batch_size=n,
+                 sync_dist=sync)
         return loss
 
     def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
         loss, err, pred = self._step(batch)
         out = {"loss": loss.detach(), "err_deg": err, "params": pred.params.detach()}
-        for key in ("corrupted", "sigma"):
+        for key in ("corrupted", "sigma", "index"):
             if key in batch:
                 out[key] = batch[key]
         self._eval_outputs.setdefault(stage, []).append(out)
@@ -92,6 +118,8 @@ class RotationModule(L.LightningModule):
         merged = {k: torch.cat([o[k] for o in outs]) for k in outs[0]}
         if self.trainer.world_size > 1:
             merged = {k: self.all_gather(v).flatten(0, 1) for k, v in merged.items()}
+            if "index" in merged:  # DistributedSampler pads shards with repeated samples: keep each once
+                merged = dedupe_by_index(merged)
         metrics = {f"{stage}/loss": merged["loss"].double().mean().item(), **error_summary(merged["err_deg"], stage)}
         for name, value in metrics.items():
             self.log(name, value, prog_bar=name.endswith("err_mean_deg"), rank_zero_only=True)

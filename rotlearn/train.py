@@ -17,13 +17,20 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rotlearn.data import build_datamodule
+from rotlearn.guard import MODES as NONFINITE_MODES
+from rotlearn.guard import NonFiniteGuard
 from rotlearn.module import RotationModule
+from rotlearn.reliability import AtomicCheckpointIO, RNGStateCheckpoint
 
 log = logging.getLogger(__name__)
 
 # The synthetic training stream is an IterableDataset with a length, read by one process: exact.
 warnings.filterwarnings("ignore", message=".*IterableDataset.*has `__len__` defined")
 warnings.filterwarnings("ignore", message=".*LeafSpec.*is deprecated")
+# Validation and test metrics are computed from the outputs of all ranks (all_gather), so they need no sync_dist.
+warnings.filterwarnings("ignore", message=r".*recommended to use `self.log\('(val|test)/.*sync_dist=True")
+# Repeats that DistributedSampler pads shards with are dropped by index (RotationModule._eval_epoch_end).
+warnings.filterwarnings("ignore", message=r".*Using `DistributedSampler` with the dataloaders. During `trainer.test")
 
 
 def options(node: DictConfig) -> dict[str, Any]:
@@ -59,6 +66,8 @@ def check_config(cfg: DictConfig) -> None:
     max_epochs = cfg.trainer.get("max_epochs")
     if max_epochs is not None and (not isinstance(max_epochs, int) or max_epochs < -1 or max_epochs == 0):
         raise ValueError(f"trainer.max_epochs must be a positive integer (or -1), got {max_epochs!r}")
+    if cfg.get("nonfinite", "error") not in NONFINITE_MODES:
+        raise ValueError(f"nonfinite={cfg.nonfinite!r} is not valid; allowed: {', '.join(NONFINITE_MODES)}")
 
 
 def build_module(cfg: DictConfig, input_shape: tuple[int, ...], lr: float) -> RotationModule:
@@ -72,8 +81,10 @@ def build_module(cfg: DictConfig, input_shape: tuple[int, ...], lr: float) -> Ro
 
 def build_trainer(cfg: DictConfig) -> L.Trainer:
     callbacks = [instantiate(c) for c in (cfg.get("callbacks") or {}).values() if c and "_target_" in c]
+    # Always on: the non-finite guard (nonfinite=error|skip) and the RNG state in checkpoints.
+    callbacks += [NonFiniteGuard(cfg.get("nonfinite") or "error"), RNGStateCheckpoint()]
     logger = instantiate(cfg.logger) if cfg.get("logger") and "_target_" in cfg.logger else False
-    return instantiate(cfg.trainer, callbacks=callbacks, logger=logger)
+    return instantiate(cfg.trainer, callbacks=callbacks, logger=logger, plugins=[AtomicCheckpointIO()])
 
 
 def resolve_ckpt_path(cfg: DictConfig) -> str | None:
@@ -141,7 +152,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         if times:
             metrics["epoch_time_s_median"] = float(np.median(times))
     for key, value in trainer.callback_metrics.items():
-        if key.startswith("val/"):
+        if key.startswith("val/") or key == "train/skipped_batches":
             metrics[key] = float(value)
     if cfg.get("test"):
         trainer.test(module, datamodule=datamodule, verbose=False)

@@ -1,0 +1,78 @@
+"""DDP on 2 CPU processes (gloo): metrics over the whole test set, distinct data per rank, rank-0 outputs."""
+import json
+import subprocess
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import REPO, compose_config
+from rotlearn.data import build_datamodule
+from rotlearn.module import RotationModule, dedupe_by_index
+from rotlearn.so3 import angular_distance_deg
+from rotlearn.train import options
+
+# 7 test and 5 validation samples: odd sizes, so DistributedSampler pads each rank's shard with a repeat.
+TINY = ["data.rotations_per_batch=8", "data.matches_per_rotation=16", "data.batches_per_epoch=2", "data.n_val=5",
+        "data.n_test=7", "data.eval_batch_size=2", "seed=5"]
+
+
+def test_ddp_cpu_metrics_cover_the_whole_test_set_once(tmp_path):
+    run = tmp_path / "ddp"
+    cmd = [sys.executable, "train.py", "trainer=ddp_cpu", "trainer.devices=2", "logger=none", "trainer.max_epochs=2",
+           "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false", *TINY, f"hydra.run.dir={run}"]
+    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.count("run directory:") == 2  # both ranks finished
+
+    metrics = json.loads((run / "metrics.json").read_text())
+    assert metrics["epochs"] == 2
+    saved_errors = np.loadtxt(run / "test_errors_deg.csv", skiprows=1)
+    assert saved_errors.shape == (7,)  # each sample once, the padding repeat dropped
+
+    # The whole test set in one process, with the weights the DDP run ended with.
+    module = RotationModule.load_from_checkpoint(run / "checkpoints" / "last.ckpt").eval()
+    cfg = compose_config(TINY)
+    dm = build_datamodule(cfg.data.name, **options(cfg.data))
+    dm.setup("test")
+    batch = dm._test.tensors
+    with torch.no_grad():
+        errors = angular_distance_deg(module.predict_rotation(batch["input"]).rotmat, batch["target"]).double()
+    np.testing.assert_allclose(saved_errors, errors.numpy(), atol=1e-3)  # csv keeps 6 decimals
+    assert metrics["test/err_mean_deg"] == pytest.approx(errors.mean().item(), abs=1e-4)
+    assert metrics["test/err_median_deg"] == pytest.approx(errors.median().item(), abs=1e-4)
+    # Rank 0's share alone (samples 0, 2, 4, 6) would give a different mean.
+    assert abs(errors[::2].mean().item() - metrics["test/err_mean_deg"]) > 1e-3
+
+
+def test_dedupe_by_index_drops_distributed_sampler_padding():
+    # DistributedSampler(7 samples, 2 ranks, shuffle=False): rank 0 gets 0 2 4 6, rank 1 gets 1 3 5 0.
+    index = torch.tensor([0, 2, 4, 6, 1, 3, 5, 0])
+    err = index.double() * 10
+    out = dedupe_by_index({"index": index, "err_deg": err})
+    assert out["index"].tolist() == list(range(7))
+    assert out["err_deg"].tolist() == [10.0 * i for i in range(7)]
+
+
+def test_synthetic_training_data_is_distinct_per_rank_and_seed():
+    def first_batch(seed, rank, epoch=0):
+        dm = build_datamodule("synthetic", rotations_per_batch=4, matches_per_rotation=5, batches_per_epoch=2,
+                              seed=seed)
+        dm.trainer = SimpleNamespace(current_epoch=epoch, global_rank=rank)
+        return next(iter(dm.train_dataloader()))["target"]
+
+    r0, r1 = first_batch(0, 0), first_batch(0, 1)
+    assert not torch.allclose(r0, r1)
+    assert torch.equal(r0, first_batch(0, 0))
+    assert not torch.allclose(r0, first_batch(1, 0))
+    assert not torch.allclose(r1, first_batch(1, 1))
+    assert not torch.allclose(r0, first_batch(0, 0, epoch=1))
+
+
+def test_ddp_configs_compose():
+    gpu = compose_config(["trainer=ddp"])
+    assert (gpu.trainer.strategy, gpu.trainer.accelerator, gpu.trainer.num_nodes) == ("ddp", "gpu", 1)
+    cpu = compose_config(["trainer=ddp_cpu"])
+    assert (cpu.trainer.strategy, cpu.trainer.accelerator, cpu.trainer.devices) == ("ddp", "cpu", 2)

@@ -1,0 +1,117 @@
+"""Resumable and reproducible runs: kill -9 and resume, atomic checkpoints, RNG state, same seed same metrics."""
+import csv
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from conftest import REPO
+from rotlearn import reliability
+from rotlearn.reliability import AtomicCheckpointIO, RNGStateCheckpoint
+from rotlearn.train import train
+
+ARGS = ["logger=none", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false",
+        "trainer.deterministic=true", "trainer.max_epochs=4", "data.rotations_per_batch=8",
+        "data.matches_per_rotation=16", "data.batches_per_epoch=3", "data.n_val=6", "data.n_test=6", "seed=11"]
+# Metrics that depend on timing or the directory, not on the computation.
+UNTIMED = ("train_time_s", "epoch_time_s_median", "run_dir")
+
+
+def train_cmd(run_dir: Path, *extra: str) -> list[str]:
+    return [sys.executable, "train.py", *ARGS, f"hydra.run.dir={run_dir}", *extra]
+
+
+def computed(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if k not in UNTIMED}
+
+
+def test_run_killed_mid_epoch_resumes_to_the_same_metrics(tmp_path):
+    """SIGKILL in the middle of epoch 2 (after epoch 1's checkpoint), resume with ckpt_path=last.
+
+    Tolerance: 1e-6 relative; on one machine in deterministic mode the metrics come out bit-identical.
+    """
+    full_dir, killed_dir, marker = tmp_path / "full", tmp_path / "killed", tmp_path / "hanging"
+    env = {**os.environ, "PYTHONPATH": str(REPO / "tests")}
+    hang = [f"+callbacks.hang={{_target_:killpoint.HangAt,epoch:2,batch:1,marker:'{marker}'}}"]
+    full = subprocess.Popen(train_cmd(full_dir), cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    killed = subprocess.Popen(train_cmd(killed_dir, *hang), cwd=REPO, env=env, stdout=subprocess.DEVNULL,
+                              stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 240
+    while not marker.exists():
+        assert killed.poll() is None, killed.stderr.read()[-3000:]
+        assert time.monotonic() < deadline, "the run never reached epoch 2"
+        time.sleep(0.2)
+    killed.send_signal(signal.SIGKILL)
+    killed.wait(timeout=60)
+    assert killed.returncode == -signal.SIGKILL
+    assert not (killed_dir / "metrics.json").exists()
+    ckpt = torch.load(killed_dir / "checkpoints" / "last.ckpt", weights_only=True)
+    assert ckpt["epoch"] == 1  # the end of epoch 1 (epochs count from 0)
+
+    resumed = subprocess.run(train_cmd(killed_dir, "ckpt_path=last"), cwd=REPO, capture_output=True, text=True,
+                             timeout=300)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "Restored all states from the checkpoint" in resumed.stdout + resumed.stderr
+    _, err = full.communicate(timeout=300)
+    assert full.returncode == 0, err[-3000:]
+
+    a = computed(json.loads((full_dir / "metrics.json").read_text()))
+    b = computed(json.loads((killed_dir / "metrics.json").read_text()))
+    assert a.keys() == b.keys() and a["epochs"] == b["epochs"] == 4
+    for key, value in a.items():
+        assert b[key] == (pytest.approx(value, rel=1e-6) if isinstance(value, float) else value), key
+    # The learning curves agree too: epochs 0-1 from the killed run, 2-3 from the resumed one.
+    curves = [[float(r["val/err_mean_deg"]) for r in csv.DictReader((d / "history.csv").open())]
+              for d in (full_dir, killed_dir)]
+    assert len(curves[0]) == 4
+    np.testing.assert_allclose(curves[1], curves[0], rtol=1e-6)
+
+
+def test_checkpoint_write_is_atomic(tmp_path, monkeypatch):
+    io, path = AtomicCheckpointIO(), tmp_path / "checkpoints" / "last.ckpt"
+    io.save_checkpoint({"epoch": 1, "w": torch.arange(3.0)}, path)
+    assert io.load_checkpoint(path)["epoch"] == 1
+
+    def torn_save(obj, f):  # a crash halfway through writing the new checkpoint
+        f.write(b"PK\x03\x04 half a zip")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(reliability.torch, "save", torn_save)
+    with pytest.raises(KeyboardInterrupt):
+        io.save_checkpoint({"epoch": 2}, path)
+    assert io.load_checkpoint(path)["epoch"] == 1  # the previous checkpoint, whole
+    assert [p.name for p in path.parent.iterdir()] == ["last.ckpt"]  # no temporary file left
+
+
+def test_rng_state_is_saved_and_restored():
+    callback = RNGStateCheckpoint()
+    torch.manual_seed(1), np.random.seed(2), random.seed(3)
+    state = callback.state_dict()
+    draws = (torch.rand(3), np.random.rand(3), random.random())
+    torch.manual_seed(9), np.random.seed(9), random.seed(9)
+    restored = RNGStateCheckpoint()
+    restored.load_state_dict(state)
+    restored.on_train_start(SimpleNamespace(global_rank=0), None)
+    again = (torch.rand(3), np.random.rand(3), random.random())
+    assert torch.equal(draws[0], again[0]) and np.array_equal(draws[1], again[1]) and draws[2] == again[2]
+
+
+def test_same_seed_same_full_run(cfg_factory):
+    def run():
+        metrics, objects = train(cfg_factory(["seed=2", "trainer.deterministic=true", "data.rotations_per_batch=8",
+                                              "data.matches_per_rotation=16", "data.n_val=8", "data.n_test=8"],
+                                             epochs=3, batches=2))
+        return computed(metrics), objects["module"].state_dict()
+
+    (m1, w1), (m2, w2) = run(), run()
+    assert m1 == m2 and m1["epochs"] == 3
+    assert all(torch.equal(w1[k], w2[k]) for k in w1)

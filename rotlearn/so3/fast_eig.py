@@ -197,22 +197,31 @@ def _shift_deflate(S, rho, q):
             torch.addcmul(a33 - rho, q3, q3))
 
 
-def _laguerre(x, e3, e4, side, steps: int):
-    """Laguerre steps on ``p(x) = x^4 - x^2/2 - e3 x + e4``.
+def _laguerre(x, e3, e4, steps: int):
+    """Laguerre steps on ``p(x) = x^4 - x^2/2 - e3 x + e4`` from a start ``x`` left of every root.
 
-    x: (2, N) starts, row 0 left of every root (``side[0] = -1``), row 1 right of every root
-    (``side[1] = +1``); e3, e4: (N,). From there Laguerre's method moves monotonically to the
-    smallest (largest) root, cubically once close. Returns the (2, N) iterates.
+    For a polynomial with real roots Laguerre's method started left of them increases monotonically
+    to the smallest root, cubically once close. All (N,).
     """
     for _ in range(steps):
         x2 = x * x
         p = torch.addcmul(e4, torch.addcmul(-e3, x2 - 0.5, x), x)  # ((x^2 - 1/2) x - e3) x + e4
-        dp = torch.addcmul(-e3, 4.0 * x2 - 1.0, x)  # 4x^3 - x - e3
+        dp = torch.addcmul(-e3, 4.0 * x2 - 1.0, x)  # 4x^3 - x - e3 (< 0 left of the roots)
         disc = torch.addcmul(3.0 * dp * dp, p, 12.0 * x2 - 1.0, value=-4.0).clamp_min_(0.0)
-        # x <- x - n p / (p' -+ sqrt((n-1)((n-1) p'^2 - n p p''))), n = 4; |denominator| >= |p'|
-        denom = torch.addcmul(dp, side, (3.0 * disc).sqrt_()).add_(side, alpha=1e-30)
+        # x <- x - n p / (p' - sqrt((n-1)((n-1) p'^2 - n p p''))), n = 4; |denominator| >= |p'|
+        denom = (dp - (3.0 * disc).sqrt_()).sub_(1e-30)
         x = x - 4.0 * p / denom
     return x
+
+
+def _largest_cubic_root(k1, k2, k3):
+    """Largest root of ``x^3 + k3 x^2 + k2 x + k1`` (all roots real), trigonometric formula."""
+    s = k3 * (1.0 / 3.0)
+    p = torch.addcmul(k2, k3, s, value=-1)  # depressed cubic y^3 + p y + q, x = y - s
+    q = torch.addcmul(k1, s, torch.addcmul(-k2, s, s, value=2.0))
+    r = (p * (-1.0 / 3.0)).clamp_min(0.0).sqrt()
+    c = (-q / (2.0 * r * r * r + torch.finfo(r.dtype).tiny)).clamp(-1.0, 1.0)
+    return 2.0 * r * torch.cos(torch.acos(c) * (1.0 / 3.0)) - s
 
 
 def _normalize4(v):
@@ -262,8 +271,7 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     d = _adj_diag(S, s, c)
     e3 = (d[0] + d[1]) + (d[2] + d[3])
 
-    side = torch.tensor([[-1.0], [1.0]], dtype=dtype, device=T.device)
-    lam, lam4 = _laguerre((-_LEFT_START) * side.expand(2, e3.shape[0]), e3, e4, side, _LAGUERRE_STEPS).unbind(0)
+    lam = _laguerre(torch.full_like(e3, _LEFT_START), e3, e4, _LAGUERRE_STEPS)
 
     # first estimate: the adjugate column of Ah - lam I with the largest diagonal entry
     a00, a01, a02, a03, a11, a12, a13, a22, a23, a33 = S
@@ -306,19 +314,15 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     tol = FALLBACK_TOL.get(dtype, FALLBACK_TOL[torch.float32])
     ok = (res + unit) <= tol * gap_lb  # False for NaN
     ok &= torch.isfinite(res)
-    # the backward's gap-guard epsilon in normalised units: (gap_eps_rel max_k |l_k| + 1e-30) / (m f)
-    tf = t * inv_f
-    lmax_hat = torch.maximum((rho + tf).abs(), (lam4 + tf).abs())
-    eps_hat = torch.addcmul(gap_eps_rel * lmax_hat, 1e-30 / m, inv_f)
 
     sign = torch.where(q[3] < 0, -1.0, 1.0).to(dtype)
     q = torch.stack(q) * sign
     l1 = (rho * f + t) * m
-    saved = {"S": T, "rho": rho, "inv_f": inv_f, "m": m, "eps_hat": eps_hat}
+    saved = {"S": T, "rho": rho, "inv_f": inv_f, "m": m, "tf": t * inv_f, "k": (k1, k2, k3)}
     return q, l1, ~ok, saved
 
 
-def _fast_backward(q: torch.Tensor, saved: dict, grad_q: torch.Tensor | None, grad_l1: torch.Tensor | None):
+def _fast_backward(q: torch.Tensor, saved: dict, gap_eps_rel: float, grad_q: torch.Tensor | None, grad_l1: torch.Tensor | None):
     """q (4, N); grad_q (4, N) or None; grad_l1 (N,) or None -> grad wrt A as (N, 4, 4)."""
     S = tuple(saved["S"].unbind(0))
     qs = tuple(q.unbind(0))
@@ -330,14 +334,19 @@ def _fast_backward(q: torch.Tensor, saved: dict, grad_q: torch.Tensor | None, gr
         pg = tuple(torch.addcmul(gi, qg, qi, value=-1) for gi, qi in zip(g, qs))
         # guarded pseudo-inverse: u = h(M) Pg with h(g) = g / (g^2 + eps^2) on the complement of q.
         # With M' = M + q q^T and X = M'^{-1}: h(M') = (M' + eps^2 X)^{-1}, and Pg has no q part.
-        Mp = _shift_deflate(S, saved["rho"], qs)
+        rho, tf, m, inv_f = saved["rho"], saved["tf"], saved["m"], saved["inv_f"]
+        # eps / (m f) = gap_eps_rel max(|l1|, |l4|) / (m f) + 1e-30 / (m f), l4 = rho + largest gap
+        lam4 = rho + _largest_cubic_root(*saved["k"])
+        lmax_hat = torch.maximum((rho + tf).abs(), (lam4 + tf).abs())
+        eps_hat = torch.addcmul(gap_eps_rel * lmax_hat, 1e-30 / m, inv_f)
+        Mp = _shift_deflate(S, rho, qs)
         s, c = _minors(Mp)
-        k = saved["eps_hat"] * saved["eps_hat"] / _det(s, c)
+        k = eps_hat * eps_hat / _det(s, c)
         adj1 = _adj_diag(Mp, s, c) + _adj_offdiag(Mp, s, c)  # 00 11 22 33 01 02 03 12 13 23
         b00, b11, b22, b33, b01, b02, b03, b12, b13, b23 = adj1
         K = tuple(torch.addcmul(a, k, b) for a, b in zip(Mp, (b00, b01, b02, b03, b11, b12, b13, b22, b23, b33)))
         s, c = _minors(K)
-        coef = -saved["inv_f"] / (saved["m"] * _det(s, c))  # dL/dA = -sym(u q^T), u in original units
+        coef = -inv_f / (m * _det(s, c))  # dL/dA = -sym(u q^T), u in original units
         d00, d11, d22, d33 = _adj_diag(K, s, c)
         d01, d02, d03, d12, d13, d23 = _adj_offdiag(K, s, c)
         u = torch.stack(_symmat_vec((d00, d01, d02, d03, d11, d12, d13, d22, d23, d33), pg)) * coef  # (4, N)
@@ -417,7 +426,7 @@ class _MinEigFast(torch.autograd.Function):
         wd = ctx.work_dtype
         gq = None if grad_q is None else grad_q.to(wd).T.contiguous()
         gl = None if grad_l1 is None else grad_l1.to(wd)
-        G = _fast_backward(q, ctx.saved, gq, gl)
+        G = _fast_backward(q, ctx.saved, ctx.gap_eps_rel, gq, gl)
         if ctx.fb is not None:
             idx, evals, evecs, qf = ctx.fb
             Gf = _eigh_grad(evals, evecs, qf, None if gq is None else gq[:, idx].T,

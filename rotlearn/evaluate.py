@@ -19,9 +19,12 @@ from rotlearn.data import build_datamodule
 from rotlearn.module import RotationModule, error_summary
 from rotlearn.ood import build_ood_method, quantile_threshold, rejection_metrics, risk_coverage
 from rotlearn.ood.methods import OOD_METHODS, OODMethod
-from rotlearn.so3 import angular_distance_deg
+from rotlearn.so3 import angular_distance_deg, bingham_hdr_mass, bingham_nll, rotmat_to_unitquat
 
 log = logging.getLogger(__name__)
+
+#: Samples per target for the highest-density-region mass (calibration); its error is ~ 0.5 / sqrt(n).
+HDR_SAMPLES = 1024
 
 
 def parse_quantiles(q: Any, key: str = "ood.q") -> list[float]:
@@ -70,13 +73,37 @@ def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
     return [(method, q)]
 
 
+CALIBRATION_LEVELS = torch.linspace(0.05, 0.95, 19, dtype=torch.float64)
+
+
+def belief_scores(rep, params: torch.Tensor, target_R: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+    """Per-sample uncertainty of a Bingham belief: dispersion ``tr(Lambda)``, entropy, NLL of the
+    target and the target's highest-density-region mass (sampled; calibration)."""
+    A = rep.to_symmat(params)
+    q_gt = rotmat_to_unitquat(target_R)
+    return {"dispersion": rep.dispersion(params), "entropy": rep.entropy(params), "nll": bingham_nll(A, q_gt),
+            "hdr_mass": bingham_hdr_mass(A, q_gt, n_samples=HDR_SAMPLES, generator=generator)}
+
+
+def calibration_curve(hdr_mass: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Reliability: for each level x, the fraction of targets inside the belief's x-HDR.
+
+    A target is inside the x-HDR when the mass of the region denser than it is <= x. Returns
+    ``(levels, fractions)``; a calibrated belief has ``fractions == levels``.
+    """
+    levels = CALIBRATION_LEVELS
+    return levels, (hdr_mass.double()[None, :] <= levels[:, None]).double().mean(1)
+
+
 @torch.no_grad()
-def predict(module: RotationModule, loader: Iterable, methods: list[OODMethod]) -> dict[str, torch.Tensor]:
+def predict(module: RotationModule, loader: Iterable, methods: list[OODMethod], seed: int = 0) -> dict[str, torch.Tensor]:
     """Run the model (and each method's scorer) over ``loader``; per-sample results on the CPU.
 
-    Returns ``{"err_deg": (N,), "corrupted": (N,) bool, "score/<method>": (N,), "dispersion": (N,) for A}``.
+    Returns ``{"err_deg": (N,), "corrupted": (N,) bool, "score/<method>": (N,)}``, plus for a belief
+    (rep A) ``"dispersion"``, ``"entropy"``, ``"nll"`` and ``"hdr_mass"`` (N,).
     """
     module.eval()
+    generator = torch.Generator(device=module.device).manual_seed(seed)
     chunks: dict[str, list[torch.Tensor]] = {}
     for batch in loader:
         batch = {k: v.to(module.device) if torch.is_tensor(v) else v for k, v in batch.items()}
@@ -85,7 +112,7 @@ def predict(module: RotationModule, loader: Iterable, methods: list[OODMethod]) 
         out = {"err_deg": angular_distance_deg(pred_R, batch["target"]),
                "corrupted": batch.get("corrupted", torch.zeros(len(params), dtype=torch.bool, device=params.device))}
         if module.rep.has_belief:
-            out["dispersion"] = module.rep.dispersion(params)
+            out.update(belief_scores(module.rep, params, batch["target"], generator))
         for m in methods:
             out[f"score/{m.name}"] = m.score(module, batch, params)
         for k, v in out.items():
@@ -120,10 +147,17 @@ def evaluate_model(module: RotationModule, datamodule, ood_cfg, out_dir: Path, p
         metrics[f"ood/{m.name}/threshold"] = thresholds[m.name][0]
     results = {}
     curves = []
+    calibration: dict[str, tuple[torch.Tensor, torch.Tensor]] = {}
     for split, loader in datamodule.test_dataloaders().items():
         res = predict(module, loader, [m for m, _ in methods])
         results[split] = res
         metrics.update(error_summary(res["err_deg"], split))
+        if "nll" in res:
+            levels, fractions = calibration_curve(res["hdr_mass"])
+            metrics[f"{split}/nll"] = float(res["nll"].double().mean())
+            metrics[f"{split}/calibration_error"] = float((fractions - levels).abs().mean())
+            metrics[f"{split}/entropy_mean"] = float(res["entropy"].double().mean())
+            calibration[split] = (levels, fractions)
         corrupted = res["corrupted"]
         metrics[f"{split}/corrupted_pct"] = 100.0 * float(corrupted.float().mean())
         for m, qs in methods:
@@ -145,6 +179,10 @@ def evaluate_model(module: RotationModule, datamodule, ood_cfg, out_dir: Path, p
         plot_risk_coverage(curves, out_dir / "risk_coverage.png")
         if "dt" in thresholds:
             plot_dispersion_scatter(fit, results, thresholds["dt"][0], out_dir / "fig6_dispersion.png")
+    if plots and calibration:
+        from rotlearn.plots import plot_reliability
+
+        plot_reliability(calibration, out_dir / "reliability.png")
     return metrics
 
 

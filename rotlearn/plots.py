@@ -112,3 +112,20 @@ def plot_dispersion_scatter(fit: dict[str, Any], splits: dict[str, dict[str, Any
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_reliability(calibration: dict[str, tuple[Any, Any]], path: Path) -> None:
+    """Reliability diagram: fraction of targets inside the belief's x % HDR against x, per split."""
+    fig, ax = plt.subplots(figsize=(4.5, 4.5))
+    ax.plot([0, 1], [0, 1], "k--", linewidth=1, label="calibrated")
+    for split, (levels, fractions) in calibration.items():
+        ax.plot(np.asarray(levels), np.asarray(fractions), marker="o", markersize=3, label=split)
+    ax.set_xlabel("HDR level x")
+    ax.set_ylabel("fraction of targets inside the x-HDR")
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, 1)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

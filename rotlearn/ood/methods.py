@@ -51,6 +51,21 @@ class DispersionThresholding(OODMethod):
         return module.rep.dispersion(params)
 
 
+@OOD_METHODS.register("entropy")
+class BeliefEntropy(OODMethod):
+    """The differential entropy of the Bingham belief of A (higher = more spread = less trusted)."""
+
+    label = "entropy"
+
+    def check_compatible(self, module, datamodule) -> None:
+        if not module.rep.has_belief:
+            raise ValueError(f"ood=entropy needs a model of rep=A (a Bingham belief); the checkpoint is "
+                             f"rep={module.rep.name!r}")
+
+    def score(self, module, batch, params):
+        return module.rep.entropy(params)
+
+
 def build_ood_method(name: str, **kwargs) -> OODMethod:
     """Build the OOD method registered as ``name`` (dt, ae, ...)."""
     return OOD_METHODS.build(name, **kwargs)

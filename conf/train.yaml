@@ -2,8 +2,8 @@
 # The order of the defaults list decides what overrides what: experiment and debug come last.
 defaults:
   - _self_
+  - model: pointnet     # before data: an image data config selects model=cnn
   - data: synthetic
-  - model: pointnet
   - rep: A
   - loss: chordal
   - ood: none

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 import torch
 
-from conftest import CONF
 from rotlearn.data import build_datamodule
 from rotlearn.data import images as images_mod
 from rotlearn.data.images import DataFormatError, random_erasing_boxes
@@ -201,15 +200,7 @@ def test_empty_split_and_bad_keys(tmp_path):
 
 # ----------------------------------------------------------------------------- training entry point
 
-def train_yaml_selects_model_after_data() -> bool:
-    text = (CONF / "train.yaml").read_text()
-    return text.index("- model:") < text.index("- data:")
-
-
 def test_data_kitti_selects_the_cnn():
-    if not train_yaml_selects_model_after_data():
-        pytest.skip("conf/train.yaml lists `data` before `model` in its defaults, so conf/data/kitti.yaml cannot "
-                    "override the model (Hydra); move `- model: pointnet` above `- data: synthetic`")
     from conftest import compose_config
 
     assert compose_config(["data=kitti", "data.root=x"]).model.name == "cnn"
@@ -221,8 +212,8 @@ def test_fast_dev_run_through_train(tmp_path, cfg_factory):
 
     write_kitti(tmp_path / "k", n_frames=5)
     cfg = cfg_factory(["data=kitti", f"data.root={tmp_path / 'k'}", "data.test_seq=00", "data.train_seqs=[02]",
-                       "data.image_size=16", "data.batch_size=4", "data.corrupt_fraction=0.5", "model=cnn",
+                       "data.image_size=16", "data.batch_size=4", "data.corrupt_fraction=0.5",
                        "model.channels=[8,8,8,8,8,8,8]", "model.hidden=16"])
     metrics, objects = train(cfg)
-    assert metrics["data"] == "kitti" and metrics["test/err_mean_deg"] >= 0
+    assert (metrics["data"], metrics["model"]) == ("kitti", "cnn") and metrics["test/err_mean_deg"] >= 0
     assert objects["module"].test_outputs["corrupted"].any()

@@ -160,6 +160,6 @@ def test_fast_dev_run_through_train(tmp_path, cfg_factory):
 
     write_sequence(tmp_path / "m", "MH_01", n_frames=12)
     cfg = cfg_factory(["data=mav", f"data.root={tmp_path / 'm'}", "data.image_size=16", "data.batch_size=4",
-                       "model=cnn", "model.channels=[8,8,8,8,8,8,8]", "model.hidden=16"])
+                       "model.channels=[8,8,8,8,8,8,8]", "model.hidden=16"])
     metrics, _ = train(cfg)
-    assert metrics["data"] == "mav" and metrics["test/err_mean_deg"] >= 0
+    assert (metrics["data"], metrics["model"]) == ("mav", "cnn") and metrics["test/err_mean_deg"] >= 0

@@ -9,8 +9,16 @@ from scipy.spatial.transform import Rotation
 
 from rotlearn import so3
 
-torch.set_default_dtype(torch.float64)
 GEN = lambda seed=0: torch.Generator().manual_seed(seed)  # noqa: E731
+
+
+@pytest.fixture(autouse=True)
+def float64_default():
+    """Every test here computes in float64; the default is restored for the other test modules."""
+    previous = torch.get_default_dtype()
+    torch.set_default_dtype(torch.float64)
+    yield
+    torch.set_default_dtype(previous)
 
 
 def axes(n=50, seed=0):

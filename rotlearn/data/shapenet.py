@@ -31,6 +31,7 @@ cloud side by side, ``(N, 6) = [p_i, R p_i]``; target ``R``.
 from __future__ import annotations
 
 import hashlib
+import io
 import logging
 import os
 import time
@@ -53,31 +54,31 @@ SHAPENET_MESH = Path("models") / "model_normalized.obj"
 
 
 def parse_point_file(path: Path) -> np.ndarray:
-    """A text cloud, one ``x y z`` per line. Returns: (n, 3) float32."""
+    """A text cloud, one ``x y z`` per line (blank lines allowed). Returns: (n, 3) float32."""
     try:
-        raw = path.read_bytes()
+        text = path.read_text(errors="replace")
     except OSError as e:
         raise DataFormatError(f"point cloud {path} cannot be read: {e.strerror}") from None
+    if not text.strip():
+        raise DataFormatError(f"point cloud {path} is empty")
     try:
-        values = np.array(raw.split(), dtype=np.float32)
+        values = np.loadtxt(io.StringIO(text), dtype=np.float32, ndmin=2, comments=None)
     except ValueError:
         values = None
-    if values is None or len(values) % 3 or not np.all(np.isfinite(values)):
-        for line_no, line in enumerate(raw.decode(errors="replace").splitlines(), 1):  # slow path: find the line
-            fields = line.split()
-            if not fields:
-                continue
-            if len(fields) != 3:
-                raise DataFormatError(f"{path} line {line_no}: expected 3 values 'x y z', found {len(fields)}")
-            try:
-                if not all(np.isfinite(float(v)) for v in fields):
-                    raise ValueError
-            except ValueError:
-                raise DataFormatError(f"{path} line {line_no}: not a finite number in {line.strip()!r}") from None
-        raise DataFormatError(f"{path}: malformed point cloud")
-    if len(values) == 0:
-        raise DataFormatError(f"point cloud {path} is empty")
-    return values.reshape(-1, 3)
+    if values is not None and values.shape[1] == 3 and np.all(np.isfinite(values)):
+        return values
+    for line_no, line in enumerate(text.splitlines(), 1):  # slow path: name the bad line
+        fields = line.split()
+        if not fields:
+            continue
+        if len(fields) != 3:
+            raise DataFormatError(f"{path} line {line_no}: expected 3 values 'x y z', found {len(fields)}")
+        try:
+            if not all(np.isfinite(float(v)) for v in fields):
+                raise ValueError
+        except ValueError:
+            raise DataFormatError(f"{path} line {line_no}: not a finite number in {line.strip()!r}") from None
+    raise DataFormatError(f"{path}: malformed point cloud")
 
 
 def _files_digest(files: list[Path], extra: str) -> str:
@@ -127,7 +128,7 @@ class Clouds:
 
 def load_point_files(files: list[Path], cache_dir: Path | None) -> Clouds:
     """Parse text clouds (from the cache when it is current)."""
-    cache = cache_dir / f"shapenet_points_{_files_digest(files, 'points-v1')}.npz" if cache_dir else None
+    cache = cache_dir / f"shapenet_points_{_files_digest(files, 'points-v2')}.npz" if cache_dir else None
     if cache is not None and cache.is_file():
         with np.load(cache) as z:
             return Clouds(torch.from_numpy(z["points"]), torch.from_numpy(z["sizes"]), files)

@@ -76,13 +76,15 @@ def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
 CALIBRATION_LEVELS = torch.linspace(0.05, 0.95, 19, dtype=torch.float64)
 
 
-def belief_scores(rep, params: torch.Tensor, target_R: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+def belief_scores(rep, params: torch.Tensor, target_R: torch.Tensor, generator: torch.Generator | None) -> dict[str, torch.Tensor]:
     """Per-sample uncertainty of a Bingham belief: dispersion ``tr(Lambda)``, entropy, NLL of the
-    target and the target's highest-density-region mass (sampled; calibration)."""
+    target and, given a ``generator``, the target's highest-density-region mass (sampled; calibration)."""
     A = rep.to_symmat(params)
     q_gt = rotmat_to_unitquat(target_R)
-    return {"dispersion": rep.dispersion(params), "entropy": rep.entropy(params), "nll": bingham_nll(A, q_gt),
-            "hdr_mass": bingham_hdr_mass(A, q_gt, n_samples=HDR_SAMPLES, generator=generator)}
+    out = {"dispersion": rep.dispersion(params), "entropy": rep.entropy(params), "nll": bingham_nll(A, q_gt)}
+    if generator is not None:
+        out["hdr_mass"] = bingham_hdr_mass(A, q_gt, n_samples=HDR_SAMPLES, generator=generator)
+    return out
 
 
 def calibration_curve(hdr_mass: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -96,14 +98,16 @@ def calibration_curve(hdr_mass: torch.Tensor) -> tuple[torch.Tensor, torch.Tenso
 
 
 @torch.no_grad()
-def predict(module: RotationModule, loader: Iterable, methods: list[OODMethod], seed: int = 0) -> dict[str, torch.Tensor]:
+def predict(module: RotationModule, loader: Iterable, methods: list[OODMethod], seed: int = 0,
+            calibration: bool = True) -> dict[str, torch.Tensor]:
     """Run the model (and each method's scorer) over ``loader``; per-sample results on the CPU.
 
     Returns ``{"err_deg": (N,), "corrupted": (N,) bool, "score/<method>": (N,)}``, plus for a belief
-    (rep A) ``"dispersion"``, ``"entropy"``, ``"nll"`` and ``"hdr_mass"`` (N,).
+    (rep A) ``"dispersion"``, ``"entropy"``, ``"nll"`` and, with ``calibration`` (sampled with
+    ``seed``), ``"hdr_mass"`` (N,).
     """
     module.eval()
-    generator = torch.Generator(device=module.device).manual_seed(seed)
+    generator = torch.Generator(device=module.device).manual_seed(seed) if calibration else None
     chunks: dict[str, list[torch.Tensor]] = {}
     for batch in loader:
         batch = {k: v.to(module.device) if torch.is_tensor(v) else v for k, v in batch.items()}
@@ -140,7 +144,7 @@ def evaluate_model(module: RotationModule, datamodule, ood_cfg, out_dir: Path, p
     for method, _ in methods:
         method.prepare(module, datamodule, out_dir)
     metrics: dict[str, Any] = {}
-    fit = predict(module, datamodule.ood_fit_dataloader(), [m for m, _ in methods]) if methods else None
+    fit = predict(module, datamodule.ood_fit_dataloader(), [m for m, _ in methods], calibration=False) if methods else None
     thresholds = {m.name: [quantile_threshold(fit[f"score/{m.name}"], q) for q in qs] for m, qs in methods}
     for m, qs in methods:
         metrics[f"ood/{m.name}/q"] = qs[0]

@@ -71,6 +71,43 @@ def plot_error_boxes(runs: list[dict[str, Any]], path: Path, by: str = "data.phi
     plt.close(fig)
 
 
+def plot_fig5b(runs: list[dict[str, Any]], path: Path, key: str = "val/err_mean_deg") -> None:
+    """Fig. 5b (ShapeNet): per representation, left the 10/50/90th percentiles over trials of the
+    held-out error per epoch (``key`` in history.csv), right box plots of the final per-sample test
+    errors of all trials pooled (test_errors_deg.csv); log scales."""
+    fig, (ax_c, ax_b) = plt.subplots(1, 2, figsize=(11, 4), gridspec_kw={"width_ratios": [2, 1]})
+    reps, boxes, n_curves = [], [], 0
+    for i, ((rep,), group) in enumerate(group_runs(runs, ["rep.name"]).items()):
+        color = f"C{i}"
+        curves = [h[key] for h in map(read_history, group) if key in h]
+        if curves:
+            n = min(len(c) for c in curves)
+            p10, p50, p90 = np.nanpercentile(np.stack([c[:n] for c in curves]), [10, 50, 90], axis=0)
+            epochs = np.arange(1, n + 1)
+            ax_c.plot(epochs, p50, color=color, label=f"{rep} ({len(curves)} trials)")
+            ax_c.fill_between(epochs, p10, p90, alpha=0.25, color=color)
+            n_curves += 1
+        errs = [e for e in map(test_errors, group) if e.size]
+        if errs:
+            reps.append(rep)
+            boxes.append(np.concatenate(errs))
+    if boxes:
+        bp = ax_b.boxplot(boxes, patch_artist=True, showfliers=False, whis=(10, 90))
+        for i, box in enumerate(bp["boxes"]):
+            box.set_facecolor(f"C{i}")
+            box.set_alpha(0.6)
+        ax_b.set_xticks(range(1, len(reps) + 1), reps)
+    ax_c.set(xlabel="epoch", ylabel="mean held-out error (deg)", yscale="log", title="held-out error per epoch")
+    ax_b.set(ylabel="test error (deg)", yscale="log", title="final test errors (whiskers 10/90 %)")
+    for ax in (ax_c, ax_b):
+        ax.grid(True, which="both", alpha=0.3)
+    if n_curves:
+        ax_c.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_risk_coverage(curves: list[tuple[str, str, float, float]], path: Path) -> None:
     """Mean error of the kept samples against the kept fraction, every (method, split) on one axis."""
     fig, ax = plt.subplots(figsize=(6, 4))
@@ -126,6 +163,32 @@ def plot_reliability(calibration: dict[str, tuple[Any, Any]], path: Path) -> Non
     ax.set_ylim(0, 1)
     ax.grid(True, alpha=0.3)
     ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_split_errors(rows: list[list[Any]], path: Path, title: str = "") -> None:
+    """Fig. 7: mean error per test sequence (x) and method (bars), normal and corrupted test sets.
+
+    ``rows``: ``[seq, method, normal err, normal kept %, corrupted err, corrupted kept %, precision %]``.
+    """
+    seqs = list(dict.fromkeys(r[0] for r in rows))
+    methods = list(dict.fromkeys(r[1] for r in rows))
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True)
+    width = 0.8 / max(len(methods), 1)
+    for ax, col, name in ((axes[0], 2, "normal test"), (axes[1], 4, "corrupted test")):
+        for j, method in enumerate(methods):
+            values = [next((r[col] for r in rows if r[0] == s and r[1] == method), float("nan")) for s in seqs]
+            ax.bar([i + (j - (len(methods) - 1) / 2) * width for i in range(len(seqs))], values, width,
+                   label=method, color=f"C{j}")
+        ax.set_xticks(range(len(seqs)), [f"seq {s}" for s in seqs])
+        ax.set_title(name)
+        ax.grid(True, axis="y", alpha=0.3)
+    axes[0].set_ylabel("mean error of kept samples (deg)")
+    axes[1].legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

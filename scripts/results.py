@@ -2,8 +2,9 @@
 
     python scripts/results.py outputs/wahba_fig3/multiruns/<time> --fig3
     python scripts/results.py outputs/wahba_fig4/multiruns/<time> --fig4
+    python scripts/results.py outputs/shapenet_fig5/multiruns/<time> --fig5b
 
-Writes results.md, results.csv (and fig3.png / fig4.png) into the directory (or --out).
+Writes results.md, results.csv (and fig3.png / fig4.png / fig5b.png) into the directory (or --out).
 """
 import argparse
 import sys
@@ -11,7 +12,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rotlearn.plots import plot_error_boxes, plot_learning_curves  # noqa: E402
+from rotlearn.plots import plot_error_boxes, plot_fig5b, plot_learning_curves  # noqa: E402
 from rotlearn.results import collect_runs, summarize, to_markdown, write_csv  # noqa: E402
 
 
@@ -22,6 +23,8 @@ def main() -> int:
     parser.add_argument("--metric", default="test/err_mean_deg", help="per-run metric summarised over trials")
     parser.add_argument("--fig3", action="store_true", help="plot Fig. 3 (learning-curve percentile bands)")
     parser.add_argument("--fig4", action="store_true", help="plot Fig. 4 (error box plots per phi_max)")
+    parser.add_argument("--fig5b", action="store_true",
+                        help="plot Fig. 5b (ShapeNet: held-out error percentiles per epoch, final test error boxes)")
     parser.add_argument("--box-by", default="data.phi_max", help="config key on the x axis of the box plot")
     args = parser.parse_args()
 
@@ -45,6 +48,9 @@ def main() -> int:
     if args.fig4:
         plot_error_boxes(runs, out / "fig4.png", by=args.box_by)
         print(f"wrote {out / 'fig4.png'}")
+    if args.fig5b:
+        plot_fig5b(runs, out / "fig5b.png")
+        print(f"wrote {out / 'fig5b.png'}")
     return 0
 
 

@@ -305,3 +305,29 @@ def test_fast_dev_run_through_train_on_real_clouds(tmp_path, cfg_factory):
     metrics, objects = train(cfg)
     assert (metrics["data"], metrics["model"]) == ("shapenet", "pointnet") and metrics["test/err_mean_deg"] > 0
     assert (Path(cfg.paths.output_dir) / "metrics.json").is_file()
+
+
+@needs_real_data
+def test_tiny_fig5_sweep_and_the_fig5b_plot(tmp_path):
+    """``experiment=shapenet_fig5`` as a (tiny) Hydra multirun, then ``scripts/results.py --fig5b``."""
+    import subprocess
+    import sys
+
+    from conftest import REPO
+
+    root = real_subset(tmp_path / "air", n_train=3, n_test=2)
+    sweep = tmp_path / "sweep"
+    env = {**__import__("os").environ, "OMP_NUM_THREADS": "1"}
+    run = subprocess.run(
+        [sys.executable, "train.py", "experiment=shapenet_fig5", f"data.root={root}", f"data.cache_dir={tmp_path / 'c'}",
+         "rep=quat,A", "seed=0,1", "trainer.max_epochs=2", "trainer.accelerator=cpu", "data.batches_per_epoch=2",
+         "data.n_points=64", "data.test_rotations=3", "data.val_rotations=2", "model.point_channels=[8,16,32]",
+         "model.head_channels=[16,8]", "logger=none", "callbacks.model_checkpoint=null", f"hydra.sweep.dir={sweep}"],
+        cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    res = subprocess.run([sys.executable, "scripts/results.py", str(sweep), "--fig5b"], cwd=REPO, env=env,
+                         capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert (sweep / "fig5b.png").stat().st_size > 10_000
+    table = (sweep / "results.md").read_text()
+    assert "| quat | 2 |" in table and "| A | 2 |" in table and "4 finished runs" in table

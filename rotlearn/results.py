@@ -25,8 +25,8 @@ def collect_runs(root: str | Path) -> tuple[list[dict[str, Any]], list[dict[str,
     """Find every run below ``root`` (a run directory or a sweep directory).
 
     Returns ``(runs, failed)``: for each finished run, its metrics.json with ``_dir`` and ``_cfg``
-    (config.yaml) added; for each run with a config.yaml but no metrics.json, its directory and the
-    error it recorded (``error.txt``) if any.
+    (config.yaml) added; for each failed run (metrics.json with ``"status": "failed"``) or run with a
+    config.yaml but no metrics.json, its directory and the error it recorded (``error.txt``) if any.
     """
     root = Path(root)
     if not root.exists():
@@ -38,8 +38,10 @@ def collect_runs(root: str | Path) -> tuple[list[dict[str, Any]], list[dict[str,
         run_dir = cfg_path.parent
         cfg = yaml.safe_load(cfg_path.read_text()) or {}
         metrics_path = run_dir / "metrics.json"
-        if metrics_path.exists():
-            run = json.loads(metrics_path.read_text())
+        run = json.loads(metrics_path.read_text()) if metrics_path.exists() else None
+        if run is not None and run.get("status") == "failed":  # recorded by rotlearn.sweep
+            failed.append({"_dir": run_dir, "error": run.get("error") or "failed"})
+        elif run is not None:
             run.update(_dir=run_dir, _cfg=cfg)
             runs.append(run)
         else:

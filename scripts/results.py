@@ -29,8 +29,10 @@ def main() -> int:
     args = parser.parse_args()
 
     runs, failed = collect_runs(args.root)
+    failures = f"{len(failed)} failed runs:\n" + "\n".join(f"- {f['_dir']}: {f['error']}" for f in failed)
     if not runs:
-        print(f"no finished runs (metrics.json) under {args.root}", file=sys.stderr)
+        print(f"no finished runs (metrics.json) under {args.root}" + (f"\n\n{failures}" if failed else ""),
+              file=sys.stderr)
         return 1
     out = args.out or args.root
     out.mkdir(parents=True, exist_ok=True)
@@ -38,7 +40,7 @@ def main() -> int:
     table = to_markdown(header, rows)
     notes = f"\n\n{len(runs)} finished runs; statistics over trials of `{args.metric}` and over all test samples."
     if failed:
-        notes += f"\n\n{len(failed)} failed runs:\n" + "\n".join(f"- {f['_dir']}: {f['error']}" for f in failed)
+        notes += f"\n\n{failures}"
     (out / "results.md").write_text(table + notes + "\n")
     write_csv(out / "results.csv", header, rows)
     print(table + notes)

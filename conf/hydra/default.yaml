@@ -6,3 +6,7 @@ sweep:
   subdir: ${hydra.job.num}_${rep.name}_seed${seed}
 job:
   chdir: false
+# At the end of a multirun: sweep_summary.csv/.json in the sweep directory (status of every trial).
+callbacks:
+  sweep_summary:
+    _target_: rotlearn.sweep.SweepSummary

@@ -1,0 +1,124 @@
+"""Sweeps that survive failing trials: record the failure, return a worst value, summarise the sweep.
+
+``train.py`` runs every job through :func:`run_recorded`. When a job raises, its run directory
+gets ``error.txt`` (the traceback) and ``metrics.json`` with ``"status": "failed"`` and the error.
+A single run then re-raises (non-zero exit). Inside a multirun the job returns the worst value of
+the sweep's direction instead (``+inf`` when minimising, ``-inf`` when maximising), so the basic,
+joblib and submitit launchers go on with the other trials and the Optuna sweeper records the trial
+with that value rather than crashing. :class:`SweepSummary` (a Hydra callback, see
+``conf/hydra/default.yaml``) writes ``sweep_summary.csv`` and ``sweep_summary.json`` into the sweep
+directory at the end of a multirun: one row per trial with its status, objective and error.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import logging
+import math
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+import yaml
+from hydra.core.hydra_config import HydraConfig
+from hydra.experimental.callback import Callback
+from hydra.types import RunMode
+from lightning.fabric.utilities.rank_zero import rank_zero_only
+from omegaconf import DictConfig, OmegaConf
+
+log = logging.getLogger(__name__)
+
+ERROR_FILE = "error.txt"
+SUMMARY_COLUMNS = ["job", "dir", "status", "objective", "overrides", "error"]
+
+
+def in_multirun() -> bool:
+    """True inside a job of ``python train.py -m ...`` (any launcher or sweeper)."""
+    return HydraConfig.initialized() and HydraConfig.get().mode == RunMode.MULTIRUN
+
+
+def worst_value() -> float:
+    """The value a failed trial returns to the sweeper: ``-inf`` if it maximises, ``+inf`` otherwise."""
+    direction = OmegaConf.select(HydraConfig.get().sweeper, "direction", default="minimize") if HydraConfig.initialized() else "minimize"
+    return -math.inf if str(direction).lower().endswith("maximize") else math.inf
+
+
+def record_failure(cfg: DictConfig, error: BaseException) -> Path:
+    """Write ``error.txt`` (traceback) and ``metrics.json`` (status failed) into the run directory."""
+    from rotlearn.train import write_json
+
+    out_dir = Path(cfg.paths.output_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    (out_dir / ERROR_FILE).write_text(text)
+    if not (out_dir / "config.yaml").exists():
+        (out_dir / "config.yaml").write_text(OmegaConf.to_yaml(cfg))
+    metrics = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
+    for key, path in (("rep", "rep.name"), ("data", "data.name"), ("seed", "seed")):
+        metrics[key] = OmegaConf.select(cfg, path, default=None, throw_on_resolution_failure=False)
+    metrics["run_dir"] = str(out_dir)
+    write_json(out_dir / "metrics.json", metrics)
+    return out_dir / ERROR_FILE
+
+
+def run_recorded(cfg: DictConfig, job: Callable[[DictConfig], Any]) -> Any:
+    """``job(cfg)``; on an exception record it (rank 0) and re-raise, or in a multirun return :func:`worst_value`."""
+    try:
+        return job(cfg)
+    except Exception as error:  # KeyboardInterrupt and SystemExit stop the whole sweep
+        if rank_zero_only.rank == 0:
+            path = record_failure(cfg, error)
+            log.error("run failed: %s: %s (traceback in %s)", type(error).__name__, error, path)
+        if not in_multirun():
+            raise
+        return worst_value()
+
+
+def summarize_sweep(sweep_dir: str | Path, objective: str | None = None) -> list[dict[str, Any]]:
+    """One row per trial directory of ``sweep_dir`` (those with ``.hydra/overrides.yaml``), by job number.
+
+    ``status``: ``completed`` or ``failed`` (from metrics.json), or ``missing`` when the trial left
+    no metrics.json (killed, or still running). ``objective``: the trial's ``objective`` metric.
+    """
+    rows = []
+    for overrides_file in Path(sweep_dir).glob("*/.hydra/overrides.yaml"):
+        run_dir = overrides_file.parent.parent
+        overrides = yaml.safe_load(overrides_file.read_text()) or []
+        hydra_cfg = yaml.safe_load((run_dir / ".hydra" / "hydra.yaml").read_text()) if (run_dir / ".hydra" / "hydra.yaml").exists() else {}
+        job_num = ((hydra_cfg or {}).get("hydra") or {}).get("job", {}).get("num")
+        metrics_file = run_dir / "metrics.json"
+        metrics = json.loads(metrics_file.read_text()) if metrics_file.exists() else {}
+        status = metrics.get("status", "completed") if metrics else "missing"
+        rows.append({"job": job_num, "dir": run_dir.name, "status": status,
+                     "objective": metrics.get(objective) if objective else None,
+                     "overrides": " ".join(overrides), "error": metrics.get("error", "")})
+    return sorted(rows, key=lambda r: (r["job"] is None, r["job"] if r["job"] is not None else 0, r["dir"]))
+
+
+def write_sweep_summary(sweep_dir: str | Path, objective: str | None = None) -> list[dict[str, Any]]:
+    """Write ``sweep_summary.csv`` and ``sweep_summary.json`` into ``sweep_dir``; returns the rows."""
+    sweep_dir = Path(sweep_dir)
+    rows = summarize_sweep(sweep_dir, objective)
+    with (sweep_dir / "sweep_summary.csv").open("w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
+        writer.writeheader()
+        writer.writerows(rows)
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("completed", "failed", "missing")}
+    (sweep_dir / "sweep_summary.json").write_text(json.dumps(
+        {"objective": objective, **counts, "trials": rows}, indent=2, default=str) + "\n")
+    return rows
+
+
+class SweepSummary(Callback):
+    """Hydra callback: at the end of a multirun, write the sweep summary and log the failed trials."""
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir)
+        if not sweep_dir.exists():
+            return
+        rows = write_sweep_summary(sweep_dir, OmegaConf.select(config, "optimized_metric", default=None))
+        failed = [r for r in rows if r["status"] != "completed"]
+        log.info("sweep summary: %d trials, %d failed or missing -> %s", len(rows), len(failed),
+                 sweep_dir / "sweep_summary.csv")
+        for r in failed:
+            log.warning("trial %s (%s) %s: %s", r["job"], r["overrides"], r["status"], r["error"] or "no metrics.json")

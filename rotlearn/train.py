@@ -163,7 +163,14 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     if cfg.get("ood") and cfg.ood.name != "none" and trainer.is_global_zero:
         from rotlearn.evaluate import evaluate_model
 
-        metrics.update(evaluate_model(module, datamodule, cfg.ood, out_dir))
+        # Fit the OOD thresholds on the training data as eval.py sees it, whatever the number of
+        # processes: without the trainer, a data module gives its whole training set (no
+        # DistributedSampler shard) and a streamed one its first epoch as one process draws it.
+        attached, datamodule.trainer = datamodule.trainer, None
+        try:
+            metrics.update(evaluate_model(module, datamodule, cfg.ood, out_dir))
+        finally:
+            datamodule.trainer = attached
     if trainer.is_global_zero:
         write_json(out_dir / "metrics.json", metrics)
     return metrics, {"datamodule": datamodule, "module": module, "trainer": trainer}

@@ -1,5 +1,6 @@
 """DDP on 2 CPU processes (gloo): metrics over the whole test set, distinct data per rank, rank-0 outputs."""
 import json
+import os
 import subprocess
 import sys
 from types import SimpleNamespace
@@ -20,10 +21,15 @@ TINY = ["data.rotations_per_batch=8", "data.matches_per_rotation=16", "data.batc
 
 
 def test_ddp_cpu_metrics_cover_the_whole_test_set_once(tmp_path):
+    """2 gloo processes: test metrics over the whole test set, distinct training shards per rank, and
+    the DT threshold fitted on the whole training set (as one process and eval.py fit it)."""
     run = tmp_path / "ddp"
+    probe = f"+callbacks.probe={{_target_:probes.RecordTrainTargets,prefix:'{tmp_path}/targets_rank'}}"
     cmd = [sys.executable, "train.py", "trainer=ddp_cpu", "trainer.devices=2", "logger=none", "trainer.max_epochs=2",
-           "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false", *TINY, f"hydra.run.dir={run}"]
-    proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
+           "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false", "ood=dt", probe, *TINY,
+           f"hydra.run.dir={run}"]
+    env = {**os.environ, "PYTHONPATH": str(REPO / "tests")}
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert proc.stdout.count("run directory:") == 2  # both ranks finished
 
@@ -45,6 +51,21 @@ def test_ddp_cpu_metrics_cover_the_whole_test_set_once(tmp_path):
     assert metrics["test/err_median_deg"] == pytest.approx(errors.median().item(), abs=1e-4)
     # Rank 0's share alone (samples 0, 2, 4, 6) would give a different mean.
     assert abs(errors[::2].mean().item() - metrics["test/err_mean_deg"]) > 1e-3
+
+    # Each rank trained on its own batches: 2 per epoch each, no rotation in common.
+    seen = [torch.load(tmp_path / f"targets_rank{r}.pt") for r in (0, 1)]
+    assert [[e for e, _ in s] for s in seen] == [[0, 0, 1, 1]] * 2
+    for (e0, t0), (e1, t1) in zip(*seen):
+        assert t0.shape == t1.shape == (8, 3, 3)
+        assert torch.cdist(t0.flatten(1), t1.flatten(1)).min() > 1e-3
+
+    # The DT threshold: the training set's dispersion quantile, as one process (eval.py) fits it.
+    from rotlearn.evaluate import predict
+    from rotlearn.ood import build_ood_method, quantile_threshold
+
+    fit = predict(module, dm.ood_fit_dataloader(), [build_ood_method("dt")])
+    assert len(fit["score/dt"]) == 16  # the whole training epoch of one process: 2 batches of 8
+    assert metrics["ood/dt/threshold"] == pytest.approx(quantile_threshold(fit["score/dt"], 0.75), rel=1e-5)
 
 
 def test_dedupe_by_index_drops_distributed_sampler_padding():

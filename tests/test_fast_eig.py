@@ -1,74 +1,13 @@
 """The fast min-eigenvector solver (rotlearn.so3.fast_eig) against float64 eigh."""
 from __future__ import annotations
 
-import math
-
 import pytest
 import torch
 
-from rotlearn.so3 import fast_eig
 from rotlearn.so3.fast_eig import fallback_stats, last_fallback_count, symmat_min_eig_fast
+from rotlearn.so3.fast_eig_check import _from_eig, _random_orthogonal, eigh_reference_grad, verify_fast_eig
+from rotlearn.so3.fast_eig_check import adversarial_symmats as adversarial_batch
 from rotlearn.so3.qcqp import _MinEigvecEigh, symmat_min_eigvec, theta_to_symmat, theta_to_unitquat
-
-
-def _random_orthogonal(n, gen):
-    Q, R = torch.linalg.qr(torch.randn(n, 4, 4, dtype=torch.float64, generator=gen))
-    return Q * torch.sign(torch.diagonal(R, dim1=-2, dim2=-1))[:, None, :]
-
-
-def _from_eig(V, lam):
-    return (V * lam[:, None, :]) @ V.mT
-
-
-def adversarial_batch(n: int, gen: torch.Generator) -> torch.Tensor:
-    """(n, 4, 4) float64 symmetric matrices, a mix of random, scaled, shifted, nearly degenerate
-    (l1 ~ l2 and l3 ~ l4), exactly degenerate and near-180-degree (q_w ~ 0) cases."""
-    k = n // 8
-    parts = []
-    # 1. Gaussian (GOE-like)
-    X = torch.randn(n - 7 * k, 4, 4, dtype=torch.float64, generator=gen)
-    parts.append(X + X.mT)
-    # 2. scaled by 1e-8 .. 1e8
-    X = torch.randn(k, 4, 4, dtype=torch.float64, generator=gen)
-    s = 10.0 ** (16 * torch.rand(k, 1, 1, dtype=torch.float64, generator=gen) - 8)
-    parts.append((X + X.mT) * s)
-    # 3. shifted: c I + X, |c| up to 1e3 |X|
-    X = torch.randn(k, 4, 4, dtype=torch.float64, generator=gen)
-    c = 10.0 ** (3 * torch.rand(k, 1, 1, dtype=torch.float64, generator=gen)) * torch.sign(torch.randn(k, 1, 1, dtype=torch.float64, generator=gen))
-    parts.append(X + X.mT + c * torch.eye(4, dtype=torch.float64))
-    # 4. nearly degenerate l1 ~ l2: relative gaps 1e-14 .. 1e-1
-    lam = torch.sort(torch.randn(k, 4, dtype=torch.float64, generator=gen), -1).values
-    lam[:, 1] = lam[:, 0] + 10.0 ** (13 * torch.rand(k, dtype=torch.float64, generator=gen) - 14) * (lam[:, 3] - lam[:, 0] + 1)
-    lam[:, 2:] = torch.maximum(lam[:, 2:], lam[:, 1:2])
-    parts.append(_from_eig(_random_orthogonal(k, gen), lam))
-    # 5. nearly degenerate l3 ~ l4 (l1 well separated)
-    lam = torch.sort(torch.randn(k, 4, dtype=torch.float64, generator=gen), -1).values
-    lam[:, 3] = lam[:, 2] + 10.0 ** (-10 * torch.rand(k, dtype=torch.float64, generator=gen))
-    parts.append(_from_eig(_random_orthogonal(k, gen), lam))
-    # 6. the smooth section I - q q^T plus noise, with q_w ~ 0 (near 180 degrees)
-    q = torch.randn(k, 4, dtype=torch.float64, generator=gen)
-    q[:, 3] = 10.0 ** (-12 * torch.rand(k, dtype=torch.float64, generator=gen)) * torch.sign(torch.randn(k, dtype=torch.float64, generator=gen))
-    q[: k // 4, 3] = 0.0
-    q = q / q.norm(dim=-1, keepdim=True)
-    X = torch.randn(k, 4, 4, dtype=torch.float64, generator=gen) * 10.0 ** (-6 * torch.rand(k, 1, 1, dtype=torch.float64, generator=gen))
-    parts.append(torch.eye(4, dtype=torch.float64) - q[:, :, None] * q[:, None, :] + 0.1 * (X + X.mT))
-    # 7. exactly degenerate: multiples of I, zero, repeated smallest eigenvalue (and I - 2 e e^T: simple)
-    m = k
-    lam = torch.sort(torch.randn(m, 4, dtype=torch.float64, generator=gen), -1).values
-    lam[:, 1] = lam[:, 0]
-    D = _from_eig(_random_orthogonal(m, gen), lam)
-    D[0::5] = torch.eye(4, dtype=torch.float64) * torch.randn(len(D[0::5]), 1, 1, dtype=torch.float64, generator=gen)
-    D[1::5] = 0.0
-    e = torch.randn(len(D[2::5]), 4, dtype=torch.float64, generator=gen)
-    e = e / e.norm(dim=-1, keepdim=True)
-    D[2::5] = torch.eye(4, dtype=torch.float64) - 2 * e[:, :, None] * e[:, None, :]
-    parts.append(D)
-    # 8. eigenvalues of wildly different magnitudes
-    lam = torch.sort(torch.randn(k, 4, dtype=torch.float64, generator=gen) * 10.0 ** (8 * torch.rand(k, 4, dtype=torch.float64, generator=gen) - 4), -1).values
-    parts.append(_from_eig(_random_orthogonal(k, gen), lam))
-    A = torch.cat(parts)
-    A = 0.5 * (A + A.mT)
-    return A[torch.randperm(n, generator=gen)]
 
 
 def check_against_eigh(A: torch.Tensor, q: torch.Tensor, l1: torch.Tensor, tol: float):
@@ -97,15 +36,6 @@ def check_against_eigh(A: torch.Tensor, q: torch.Tensor, l1: torch.Tensor, tol: 
     assert ((q - q0).norm(dim=-1)[signed]).max() <= tol  # the q_w >= 0 convention, no sign flips
     assert ((l1.double() - evals[:, 0]).abs() / scale).max() <= 10 * tol
     return max(err.max().item(), chord[simple].max().item())
-
-
-def eigh_reference_grad(A: torch.Tensor, gq: torch.Tensor, gl: torch.Tensor, gap_eps_rel: float) -> torch.Tensor:
-    """The eigh path's analytic gradient of ``<q, gq> + l1 gl`` wrt A, float64."""
-    A64 = A.detach().double().requires_grad_()
-    q0 = _MinEigvecEigh.apply(A64, gap_eps_rel)
-    l0 = torch.linalg.eigvalsh(A64)[:, 0]
-    (g,) = torch.autograd.grad((q0 * gq.double()).sum() + (l0 * gl.double()).sum(), A64)
-    return g
 
 
 def fast_grad(A, gq, gl, gap_eps_rel=1e-6):
@@ -296,35 +226,23 @@ def test_cuda_matches_cpu():
         assert torch.isfinite(Ad.grad).all()
 
 
+def _assert_verified(report):
+    for dtype, max_grad in (("float64", 1e-6), ("float32", 1e-2)):
+        r = report[dtype]
+        assert r["nonfinite"] == 0 and r["over_target"] == 0, r
+        assert r["max_err_rad"] <= r["target_rad"], r
+        assert r["max_grad_rel"] < max_grad, r
+        assert 0 < r["fallbacks"] < 0.5 * report["n"], r  # the mix is built to be ill-conditioned
+
+
+def test_verify_mixed_inputs_small():
+    """The check that ``scripts/bench.py --verify`` runs on 1e6 matrices, on 20k."""
+    _assert_verified(verify_fast_eig(20_000, chunk=20_000, seed=13))
+
+
 @pytest.mark.slow
 def test_one_million_mixed_inputs():
-    """1e6 mixed adversarial matrices: float32 and float64 accuracy, float64 and float32 gradients."""
-    gen = torch.Generator().manual_seed(12)
-    n_fb = {torch.float32: 0, torch.float64: 0}
-    worst = {torch.float32: 0.0, torch.float64: 0.0}
-    worst_grad = {torch.float32: 0.0, torch.float64: 0.0}
-    chunk = 100_000
-    for _ in range(10):
-        A = adversarial_batch(chunk, gen)
-        gq = torch.randn(chunk, 4, dtype=torch.float64, generator=gen)
-        gl = torch.randn(chunk, dtype=torch.float64, generator=gen)
-        evals = torch.linalg.eigvalsh(A)
-        scale = evals.abs().amax(-1).clamp_min(1e-300)
-        for dtype, tol in ((torch.float64, 1e-5), (torch.float32, 1e-4)):
-            Ad = A.to(dtype)
-            q, l1, g = fast_grad(Ad, gq.to(dtype), gl.to(dtype))
-            n_fb[dtype] += last_fallback_count()
-            worst[dtype] = max(worst[dtype], check_against_eigh(Ad, q, l1, tol))
-            assert torch.isfinite(g).all()
-            q0 = _MinEigvecEigh.apply(Ad.double(), 1e-6)
-            ev = torch.linalg.eigvalsh(Ad.double())
-            unique = ((ev[:, 1] - ev[:, 0]) > 1e-2 * scale) & (q0[:, 3] > 1e-3)
-            g0 = eigh_reference_grad(Ad, gq, gl, 1e-6)
-            rel = ((g.double() - g0).norm(dim=(-2, -1)) / g0.norm(dim=(-2, -1)).clamp_min(1e-300))[unique]
-            worst_grad[dtype] = max(worst_grad[dtype], rel.max().item())
-    assert worst_grad[torch.float64] < 1e-6
-    assert worst_grad[torch.float32] < 1e-2
-    # report: python -m pytest -m slow -s tests/test_fast_eig.py
-    print(f"\n1e6 mixed: max err f64 {worst[torch.float64]:.2e} f32 {worst[torch.float32]:.2e}; "
-          f"grad rel err f64 {worst_grad[torch.float64]:.2e} f32 {worst_grad[torch.float32]:.2e}; "
-          f"fallbacks f64 {n_fb[torch.float64]} f32 {n_fb[torch.float32]}")
+    """1e6 mixed adversarial matrices (``python -m pytest -m slow -s tests/test_fast_eig.py``)."""
+    report = verify_fast_eig(1_000_000)
+    print(f"\n1e6 mixed: {report}")
+    _assert_verified(report)

@@ -4,6 +4,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
+from rotlearn.models.fused import PReLU, linear_max_pool
 from rotlearn.models.registry import MODELS
 
 
@@ -20,10 +21,15 @@ class PointNet(nn.Module):
         input_shape: the shape of one sample, ``(N, in_channels)`` (from the data module).
         point_channels: widths of the per-point layers (paper: 64, 128, 1024).
         head_channels: widths of the hidden head layers (paper: 256, 128).
+        fused_pool: compute the last per-point layer and the max-pool as one fused op with a sparse
+            backward (``rotlearn.models.fused``: the same function, several times faster on CPU);
+            False runs ``nn.Linear`` then ``max``.
     """
 
-    def __init__(self, out_dim: int, input_shape: tuple[int, ...], point_channels=(64, 128, 1024), head_channels=(256, 128)):
+    def __init__(self, out_dim: int, input_shape: tuple[int, ...], point_channels=(64, 128, 1024), head_channels=(256, 128),
+                 fused_pool: bool = True):
         super().__init__()
+        self.fused_pool = bool(fused_pool)
         if len(input_shape) != 2:
             raise ValueError(f"PointNet needs point data of shape (N, channels), got input_shape {tuple(input_shape)}")
         in_channels = int(input_shape[-1])
@@ -32,12 +38,12 @@ class PointNet(nn.Module):
         for i, c in enumerate(point_channels):
             layers.append(nn.Linear(width, c))
             if i < len(point_channels) - 1:
-                layers.append(nn.PReLU())
+                layers.append(PReLU())
             width = c
         self.point_mlp = nn.Sequential(*layers)
         head: list[nn.Module] = []
         for c in head_channels:
-            head += [nn.Linear(width, c), nn.PReLU()]
+            head += [nn.Linear(width, c), PReLU()]
             width = c
         head.append(nn.Linear(width, out_dim))
         self.head = nn.Sequential(*head)
@@ -46,6 +52,10 @@ class PointNet(nn.Module):
     def forward(self, points: torch.Tensor) -> torch.Tensor:
         if points.ndim != 3 or points.shape[-1] != self.in_channels:
             raise ValueError(f"PointNet expects (B, N, {self.in_channels}) points, got {tuple(points.shape)}")
-        # max() with indices: its backward scatters to the argmax only (amax's spreads over ties, ~2x slower).
-        features = self.point_mlp(points).max(dim=1).values
+        if self.fused_pool:
+            last = self.point_mlp[-1]
+            features = linear_max_pool(self.point_mlp[:-1](points), last.weight, last.bias)
+        else:
+            # max() with indices: its backward scatters to the argmax only (amax's spreads over ties, ~2x slower).
+            features = self.point_mlp(points).max(dim=1).values
         return self.head(features)

@@ -1,0 +1,105 @@
+"""Sweeps: basic, joblib and submitit_local launchers, the Optuna sweeper, and trials that fail."""
+import csv
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from conftest import REPO
+from rotlearn.results import collect_runs
+from rotlearn.sweep import summarize_sweep
+
+TINY = ["logger=none", "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false",
+        "trainer.max_epochs=1", "data.rotations_per_batch=4", "data.matches_per_rotation=8", "data.batches_per_epoch=1",
+        "data.n_val=4", "data.n_test=4"]
+
+
+def sweep(sweep_dir: Path, *args: str) -> subprocess.CompletedProcess:
+    proc = subprocess.run([sys.executable, "train.py", *args, *TINY, f"hydra.sweep.dir={sweep_dir}"], cwd=REPO,
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    return proc
+
+
+def summary(sweep_dir: Path) -> list[dict]:
+    with (sweep_dir / "sweep_summary.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def assert_failed_trial_recorded(run_dir: Path, message: str) -> None:
+    assert message in (run_dir / "error.txt").read_text() and "Traceback" in (run_dir / "error.txt").read_text()
+    metrics = json.loads((run_dir / "metrics.json").read_text())
+    assert metrics["status"] == "failed" and message in metrics["error"]
+
+
+@pytest.mark.parametrize("launcher", ["basic", "joblib"])
+def test_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, launcher):
+    extra = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
+    sweep(tmp_path, "-m", "optim.lr=-1,1e-3", *extra)
+    rows = summary(tmp_path)
+    assert [(r["job"], r["status"]) for r in rows] == [("0", "failed"), ("1", "completed")]
+    assert "optim.lr must be > 0, got -1" in rows[0]["error"] and rows[0]["objective"] == ""
+    assert float(rows[1]["objective"]) > 0  # val/err_mean_deg of the trial that ran
+    assert_failed_trial_recorded(tmp_path / rows[0]["dir"], "optim.lr must be > 0, got -1")
+    assert json.loads((tmp_path / rows[1]["dir"] / "metrics.json").read_text())["test/err_mean_deg"] > 0
+
+    runs, failed = collect_runs(tmp_path)
+    assert len(runs) == 1 and [f["_dir"].name for f in failed] == [rows[0]["dir"]]
+    if launcher != "basic":
+        return
+    report = subprocess.run([sys.executable, "scripts/results.py", str(tmp_path)], cwd=REPO, capture_output=True,
+                            text=True, timeout=120)
+    assert report.returncode == 0, report.stderr[-2000:]
+    assert "1 failed runs:" in report.stdout and "optim.lr must be > 0, got -1" in report.stdout
+
+
+def test_submitit_local_launcher(tmp_path):
+    sweep(tmp_path, "-m", "hydra/launcher=submitit_local", "hydra.launcher.timeout_min=5", "seed=3")
+    assert [(r["dir"], r["status"]) for r in summary(tmp_path)] == [("0_A_seed3", "completed")]
+    assert len(list((tmp_path / ".submitit").glob("*/*_result.pkl"))) == 1  # ran as a submitit job
+    assert json.loads((tmp_path / "0_A_seed3" / "metrics.json").read_text())["seed"] == 3
+
+
+def test_optuna_lr_search_scores_failed_trials_as_inf(tmp_path):
+    """3 TPE trials over optim.lr (and nonfinite, of which `bogus` fails): failed trials reach the study as +inf."""
+    optuna = pytest.importorskip("optuna")
+    storage = f"sqlite:///{tmp_path}/optuna.db"
+    sweep(tmp_path, "hparams_search=optuna_lr", "hydra.sweeper.n_trials=3", f"hydra.sweeper.storage={storage}",
+          "hydra.sweeper.study_name=t", "+hydra.sweeper.params.nonfinite='choice(error,bogus)'")
+    trials = optuna.load_study(study_name="t", storage=storage).trials
+    assert [t.state.name for t in trials] == ["COMPLETE"] * 3
+    rows = summary(tmp_path)
+    assert len(rows) == 3
+    for trial, row in zip(trials, rows):
+        assert 1e-5 <= trial.params["optim.lr"] <= 1e-2
+        if trial.params["nonfinite"] == "bogus":
+            assert trial.value == math.inf and row["status"] == "failed" and "nonfinite='bogus'" in row["error"]
+        else:
+            assert math.isfinite(trial.value) and row["status"] == "completed"
+            assert float(row["objective"]) == pytest.approx(trial.value)  # the validation error train() returned
+    assert {r["status"] for r in rows} == {"completed", "failed"}
+    best = (tmp_path / "optimization_results.yaml").read_text()
+    assert f"best_value: {min(t.value for t in trials)}" in best
+
+
+def test_single_run_failure_is_recorded_and_exits_nonzero(tmp_path):
+    proc = subprocess.run([sys.executable, "train.py", *TINY, "optim.lr=-1", f"hydra.run.dir={tmp_path}"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode != 0 and "optim.lr must be > 0, got -1" in proc.stderr
+    assert_failed_trial_recorded(tmp_path, "optim.lr must be > 0, got -1")
+
+
+def test_sweep_summary_marks_trials_without_metrics_missing(tmp_path):
+    for i, metrics in enumerate([{"val/err_mean_deg": 3.0}, {"status": "failed", "error": "ValueError: x"}, None]):
+        run = tmp_path / f"{i}_A_seed0"
+        (run / ".hydra").mkdir(parents=True)
+        (run / ".hydra" / "overrides.yaml").write_text(f"- seed={i}\n")
+        (run / ".hydra" / "hydra.yaml").write_text(f"hydra:\n  job:\n    num: {i}\n")
+        if metrics:
+            (run / "metrics.json").write_text(json.dumps(metrics))
+    rows = summarize_sweep(tmp_path, "val/err_mean_deg")
+    assert [(r["job"], r["status"], r["objective"], r["error"]) for r in rows] == [
+        (0, "completed", 3.0, ""), (1, "failed", None, "ValueError: x"), (2, "missing", None, "")]

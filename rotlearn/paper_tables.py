@@ -1,0 +1,134 @@
+"""The paper's OOD tables from a sweep's runs: Table I (KITTI) and the MAV study (Fig. 8).
+
+A row is a representation alone (every sample kept) or a representation with an OOD method
+(``6D + AE``, ``A + DT``, ...): the method's numbers come from the metrics that ``ood=all`` (or
+``ood=<method>``) wrote into the run's ``metrics.json`` (``<split>/<method>/kept_pct`` ...).
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from rotlearn.results import _get
+
+#: Table I of the paper (NOTES.md section 5): (seq, row) -> (normal err, normal kept %,
+#: corrupted err, corrupted kept %, corrupted precision %); None where the paper has no entry.
+PAPER_TABLE1: dict[tuple[str, str], tuple[float, float, float, float, float | None]] = {
+    ("00", "quat"): (0.16, 100, 0.74, 100, None), ("00", "6D"): (0.17, 100, 0.68, 100, None),
+    ("00", "6D + AE"): (0.16, 32.0, 0.61, 19.1, 57.4), ("00", "A"): (0.17, 100, 0.71, 100, None),
+    ("00", "A + DT"): (0.12, 69.5, 0.12, 37.3, 99.00),
+    ("02", "quat"): (0.16, 100, 0.64, 100, None), ("02", "6D"): (0.15, 100, 0.69, 100, None),
+    ("02", "6D + AE"): (0.19, 15.4, 0.47, 9.9, 77.83), ("02", "A"): (0.16, 100, 0.72, 100, None),
+    ("02", "A + DT"): (0.12, 70.1, 0.11, 34.0, 99.50),
+    ("05", "quat"): (0.13, 100, 0.72, 100, None), ("05", "6D"): (0.11, 100, 0.76, 100, None),
+    ("05", "6D + AE"): (0.10, 41.6, 0.40, 27.7, 76.05), ("05", "A"): (0.12, 100, 0.72, 100, None),
+    ("05", "A + DT"): (0.09, 79.1, 0.10, 39.2, 97.41),
+}
+#: The rows of Table I: (label, representation, OOD method or None).
+TABLE1_ROWS = (("quat", "quat", None), ("6D", "6D", None), ("6D + AE", "6D", "ae"), ("A", "A", None),
+               ("A + DT", "A", "dt"))
+
+
+def split_numbers(metrics: dict[str, Any], split: str, method: str | None) -> tuple[float, float, float]:
+    """(mean error over kept samples, kept %, precision %) of ``split`` for a run, with or without a method.
+
+    Without a method every sample is kept; precision is then the clean share of the split. Missing
+    metrics are NaN (e.g. a run trained without that OOD method).
+    """
+    def get(key: str) -> float:
+        value = metrics.get(key)
+        return float("nan") if value is None else float(value)
+
+    if method is None:
+        return get(f"{split}/err_mean_deg"), 100.0, 100.0 - get(f"{split}/corrupted_pct")
+    return (get(f"{split}/{method}/err_mean_kept_deg"), get(f"{split}/{method}/kept_pct"),
+            get(f"{split}/{method}/precision_pct"))
+
+
+def _fmt(value: float | None, digits: int) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}f}"
+
+
+def find_run(runs: list[dict[str, Any]], config: dict[str, Any]) -> dict[str, Any] | None:
+    """The last run whose config has every ``{dotted key: value}`` of ``config`` (compared as strings)."""
+    found = None
+    for run in runs:
+        if all(str(_get(run["_cfg"], key)) == str(value) for key, value in config.items()):
+            found = run
+    return found
+
+
+def table1(runs: list[dict[str, Any]], seqs: tuple[str, ...] = ("00", "02", "05")) -> tuple[str, list[list[Any]]]:
+    """Table I in the paper's layout, each cell ``ours (paper)``. Returns (markdown, rows as numbers).
+
+    Columns: normal test mean error (deg) / kept %, corrupted test mean error / kept % / precision %.
+    """
+    lines = ["| seq | model | normal err (deg) | normal kept % | corrupted err (deg) | corrupted kept % | precision % |",
+             "|---|---|---|---|---|---|---|"]
+    rows = []
+    for seq in seqs:
+        for label, rep, method in TABLE1_ROWS:
+            run = find_run(runs, {"data.test_seq": seq, "rep.name": rep})
+            if run is None:
+                continue
+            normal = split_numbers(run, "test", method)
+            corrupted = split_numbers(run, "test_corrupted", method)
+            paper = PAPER_TABLE1.get((seq, label))
+            ours = (normal[0], normal[1], *corrupted)
+            digits = (2, 1, 2, 1, 1)
+            cells = []
+            for i, (value, d) in enumerate(zip(ours, digits)):
+                show_precision = i < 4 or method is not None
+                theirs = paper[i] if paper else None
+                cells.append(f"{_fmt(value if show_precision else None, d)} ({_fmt(theirs, d)})")
+            lines.append(f"| {seq} | {label} | " + " | ".join(cells) + " |")
+            rows.append([seq, label, *ours])
+    return "\n".join(lines), rows
+
+
+def split_table(runs: list[dict[str, Any]], splits: list[str]) -> tuple[str, list[list[Any]]]:
+    """The MAV study (Fig. 8): per representation (and OOD method), mean error / kept % on each test split."""
+    header = "| model | " + " | ".join(f"{s} err (deg) | {s} kept %" for s in splits) + " |"
+    lines = [header, "|---|" + "---|---|" * len(splits)]
+    rows = []
+    for run in runs:
+        rep = _get(run["_cfg"], "rep.name")
+        methods = sorted({k.split("/")[1] for k in run if k.count("/") == 2 and k.split("/")[0] == splits[0]
+                          and k.endswith("/kept_pct")})
+        for method in [None, *methods]:
+            label = rep if method is None else f"{rep} + {method.upper()}"
+            numbers = [split_numbers(run, s, method)[:2] for s in splits]
+            lines.append(f"| {label} | " + " | ".join(f"{_fmt(e, 2)} | {_fmt(k, 1)}" for e, k in numbers) + " |")
+            rows.append([label, *[v for pair in numbers for v in pair]])
+    return "\n".join(lines), rows
+
+
+#: Columns of the belief table: (header, metrics key).
+BELIEF_COLUMNS = (("test err (deg)", "test/err_mean_deg"), ("test NLL", "test/nll"),
+                  ("calibration error", "test/calibration_error"), ("DT AUROC", "test_corrupted/dt/auroc"),
+                  ("entropy AUROC", "test_corrupted/entropy/auroc"), ("DT kept clean %", "test/dt/kept_pct"))
+
+
+def belief_table(runs: list[dict[str, Any]]) -> tuple[str, list[list[Any]]]:
+    """Point error, NLL, calibration error and OOD AUROCs per run (labelled by data, loss and seed)."""
+    lines = ["| data | loss | seed | " + " | ".join(h for h, _ in BELIEF_COLUMNS) + " |",
+             "|---|---|---|" + "---|" * len(BELIEF_COLUMNS)]
+    rows = []
+    for run in sorted(runs, key=lambda r: (str(r.get("data")), str(_get(r["_cfg"], "loss.name")), str(r.get("seed")))):
+        label = [str(run.get("data")), str(_get(run["_cfg"], "loss.name")), str(run.get("seed"))]
+        values = [run.get(key) for _, key in BELIEF_COLUMNS]
+        lines.append("| " + " | ".join(label) + " | " + " | ".join(_fmt(v, 3) for v in values) + " |")
+        rows.append([*label, *values])
+    return "\n".join(lines), rows
+
+
+def reported_splits(runs: list[dict[str, Any]]) -> list[str]:
+    """The test splits the runs report (``<split>/err_mean_deg`` keys other than val/train), in order."""
+    names: list[str] = []
+    for run in runs:
+        for key in run:
+            split = key.split("/")[0]
+            if key.endswith("/err_mean_deg") and key.count("/") == 1 and split not in ("val", "train") \
+                    and split not in names:
+                names.append(split)
+    return names

@@ -1,0 +1,69 @@
+"""The paper's OOD tables from a sweep directory, beside the paper's numbers.
+
+    python train.py experiment=kitti_table1 data.root=/data/kitti/dataset
+    python scripts/ood_tables.py outputs/kitti_table1/multiruns/<time>            # Table I + Fig. 7
+    python train.py experiment=mav_fig8 data.root=demo_data/euroc
+    python scripts/ood_tables.py outputs/mav_fig8/multiruns/<time> --splits       # the MAV study
+    python train.py experiment=belief_synthetic
+    python scripts/ood_tables.py outputs/belief_synthetic/multiruns/<time> --belief  # NLL, calibration, AUROC
+
+Writes table1.md/.csv and fig7.png (or splits.md/.csv, belief.md/.csv) into the directory (or --out).
+"""
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rotlearn.paper_tables import BELIEF_COLUMNS, belief_table, reported_splits, split_table, table1  # noqa: E402
+from rotlearn.plots import plot_split_errors  # noqa: E402
+from rotlearn.results import collect_runs, write_csv  # noqa: E402
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("root", type=Path, help="a sweep directory (or a single run)")
+    parser.add_argument("--out", type=Path, default=None, help="where to write the outputs (default: root)")
+    parser.add_argument("--splits", action="store_true",
+                        help="one column pair per test split (MAV study) instead of Table I's layout")
+    parser.add_argument("--belief", action="store_true",
+                        help="point error, NLL, calibration error and OOD AUROCs per run (Bingham belief study)")
+    parser.add_argument("--seqs", default="00,02,05", help="Table I: the test sequences, comma-separated")
+    args = parser.parse_args()
+
+    runs, failed = collect_runs(args.root)
+    if not runs:
+        print(f"no finished runs (metrics.json) under {args.root}", file=sys.stderr)
+        return 1
+    out = args.out or args.root
+    out.mkdir(parents=True, exist_ok=True)
+    if args.belief:
+        text, rows = belief_table(runs)
+        header = ["data", "loss", "seed", *[key for _, key in BELIEF_COLUMNS]]
+        name = "belief"
+    elif args.splits:
+        splits = reported_splits(runs)
+        text, rows = split_table(runs, splits)
+        header = ["model"] + [f"{s}/{c}" for s in splits for c in ("err_mean_kept_deg", "kept_pct")]
+        name = "splits"
+    else:
+        text, rows = table1(runs, tuple(args.seqs.split(",")))
+        if not rows:
+            print(f"no run under {args.root} has data.test_seq in {args.seqs} and rep quat, 6D or A",
+                  file=sys.stderr)
+            return 1
+        text += "\n\nEach cell: rotlearn (paper). Error: mean over the kept samples; precision: clean share of the kept."
+        header = ["seq", "model", "normal_err_deg", "normal_kept_pct", "corrupted_err_deg", "corrupted_kept_pct",
+                  "corrupted_precision_pct"]
+        name = "table1"
+        plot_split_errors(rows, out / "fig7.png", title=str(args.root))
+    if failed:
+        text += f"\n\n{len(failed)} failed runs:\n" + "\n".join(f"- {f['_dir']}: {f.get('error')}" for f in failed)
+    (out / f"{name}.md").write_text(text + "\n")
+    write_csv(out / f"{name}.csv", header, rows)
+    print(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,80 @@
+"""The OOD tables script (Table I, the split table, the belief table) on constructed sweep directories."""
+import json
+import subprocess
+import sys
+
+import yaml
+
+from conftest import REPO
+from rotlearn.paper_tables import PAPER_TABLE1, split_numbers
+
+
+def write_run(path, cfg, metrics):
+    path.mkdir(parents=True)
+    (path / "config.yaml").write_text(yaml.safe_dump(cfg))
+    (path / "metrics.json").write_text(json.dumps(metrics))
+
+
+def kitti_metrics(rep, base):
+    m = {"rep": rep, "data": "kitti", "seed": 0, "test/err_mean_deg": base, "test/corrupted_pct": 0.0,
+         "test_corrupted/err_mean_deg": 4 * base, "test_corrupted/corrupted_pct": 50.0}
+    for method, kept in (("ae", 40.0), ("dt", 70.0)):
+        m |= {f"test/{method}/err_mean_kept_deg": base / 2, f"test/{method}/kept_pct": kept,
+              f"test/{method}/precision_pct": 100.0, f"test_corrupted/{method}/err_mean_kept_deg": base,
+              f"test_corrupted/{method}/kept_pct": kept / 2, f"test_corrupted/{method}/precision_pct": 90.0}
+    return m
+
+
+def test_split_numbers_with_and_without_a_method():
+    m = kitti_metrics("A", 0.2)
+    assert split_numbers(m, "test_corrupted", None) == (0.8, 100.0, 50.0)
+    assert split_numbers(m, "test_corrupted", "dt") == (0.2, 35.0, 90.0)
+    err, kept, precision = split_numbers(m, "test", "missing")
+    assert err != err and kept != kept  # NaN: the run has no such method
+
+
+def test_table1_layout_beside_the_paper(tmp_path):
+    sweep = tmp_path / "sweep"
+    for i, (seq, rep) in enumerate((s, r) for s in ("00", "02") for r in ("quat", "6D", "A")):
+        write_run(sweep / str(i), {"rep": {"name": rep}, "data": {"name": "kitti", "test_seq": seq}},
+                  kitti_metrics(rep, 0.1 * (i + 1)))
+    (sweep / "9").mkdir()
+    (sweep / "9" / "config.yaml").write_text(yaml.safe_dump({"rep": {"name": "A"}}))  # a run that crashed
+    proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep)], cwd=REPO, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = (sweep / "table1.md").read_text().splitlines()
+    rows = [line for line in lines if line.startswith("| 0")]
+    assert len(rows) == 10  # 2 sequences x quat, 6D, 6D + AE, A, A + DT
+    a_dt = next(line for line in rows if line.startswith("| 02 | A + DT |"))
+    paper = PAPER_TABLE1[("02", "A + DT")]
+    # run 5 (seq 02, A): base error 0.6 -> DT keeps 70 % with error 0.3; corrupted 0.6 / 35 % / 90 %
+    assert a_dt == (f"| 02 | A + DT | 0.30 ({paper[0]:.2f}) | 70.0 ({paper[1]:.1f}) | 0.60 ({paper[2]:.2f}) | "
+                    f"35.0 ({paper[3]:.1f}) | 90.0 ({paper[4]:.1f}) |")
+    quat = next(line for line in rows if line.startswith("| 00 | quat |"))
+    assert quat.endswith("| 100.0 (100.0) | - (-) |")  # no precision for a model that keeps everything
+    assert "1 failed runs" in proc.stdout
+    assert (sweep / "fig7.png").stat().st_size > 0
+    assert (sweep / "table1.csv").read_text().startswith("seq,model,normal_err_deg")
+
+
+def test_split_and_belief_tables(tmp_path):
+    sweep = tmp_path / "mav"
+    for i, loss in enumerate(("chordal", "bingham")):
+        m = {"rep": "A", "data": "mav", "seed": 0, "test_outdoor/err_mean_deg": 1.0 + i, "test_outdoor/corrupted_pct": 0.0,
+             "test_indoor/err_mean_deg": 3.0, "test_indoor/corrupted_pct": 0.0,
+             "test_outdoor/dt/err_mean_kept_deg": 0.5, "test_outdoor/dt/kept_pct": 75.0,
+             "test_indoor/dt/err_mean_kept_deg": 1.5, "test_indoor/dt/kept_pct": 20.0,
+             "test/nll": -3.0 + i, "test/calibration_error": 0.1, "test_corrupted/dt/auroc": 0.9}
+        write_run(sweep / str(i), {"rep": {"name": "A"}, "loss": {"name": loss}, "data": {"name": "mav"}}, m)
+    proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--splits"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    text = (sweep / "splits.md").read_text()
+    assert "test_outdoor err (deg) | test_outdoor kept %" in text and "test_indoor err (deg)" in text
+    assert "| A + DT | 0.50 | 75.0 | 1.50 | 20.0 |" in text
+    proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--belief"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    belief = (sweep / "belief.md").read_text()
+    assert "| mav | bingham | 0 | - | -2.000 | 0.100 | 0.900 | - | - |" in belief  # no split named test

@@ -87,28 +87,31 @@ def linear_max_pool(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor | 
 
 
 class _PReLU1(torch.autograd.Function):
-    """``x if x > 0 else a x`` for a one-element ``a``; backward as ``torch.prelu``'s, in a few passes."""
+    """``torch.prelu(x, a)`` for a one-element ``a`` (CPU), with the same backward in three passes:
+    ``dx = g + (a - 1) g [x <= 0]``, ``da = <g, min(x, 0)>``."""
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, a: torch.Tensor):
         ctx.save_for_backward(x, a)
-        return torch.where(x >= 0, x, x * a)
+        return torch.prelu(x, a)
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
         x, a = ctx.saved_tensors
-        pos = x > 0
-        grad_x = torch.where(pos, grad, grad * a) if ctx.needs_input_grad[0] else None
-        grad_a = torch.where(pos, 0.0, grad * x).sum().reshape(a.shape) if ctx.needs_input_grad[1] else None
+        grad = grad.contiguous()
+        grad_x = torch.addcmul(grad, grad, x <= 0, value=a.item() - 1.0) if ctx.needs_input_grad[0] else None
+        grad_a = None
+        if ctx.needs_input_grad[1]:
+            grad_a = torch.dot(grad.reshape(-1), x.clamp(max=0).reshape(-1)).reshape(a.shape)
         return grad_x, grad_a
 
 
 class PReLU(nn.PReLU):
-    """``nn.PReLU`` (same parameter, same function and gradient) whose single-parameter case runs
-    through ``_PReLU1``: ``torch.prelu``'s CPU backward reduces the weight gradient through a slow
-    broadcast path (about 10x the time of the forward on a (100, 100, 128) input)."""
+    """``nn.PReLU`` (same parameter, same function and gradient up to rounding) whose
+    single-parameter CPU case runs through ``_PReLU1``: ``torch.prelu``'s CPU backward is about
+    twice as slow (it reduces the weight gradient through a broadcast path). Elsewhere: ``nn.PReLU``."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if self.weight.numel() != 1:
+        if self.weight.numel() != 1 or x.device.type != "cpu":
             return super().forward(x)
         return _PReLU1.apply(x, self.weight)

@@ -16,10 +16,9 @@ contiguous ``(N,)`` tensor):
    ``p(x) = x^4 - x^2 / 2 - e3 x + e4`` with ``e3`` the sum of its principal 3x3 minors and
    ``e4 = det(Ah)``, both from 2x2 minors (cofactor expansion). Tiny and huge inputs are therefore
    handled like any others.
-2. Eigenvalue: three Laguerre steps on ``p`` from ``-0.87`` (left of every root). For a polynomial
+2. Eigenvalue: four Laguerre steps on ``p`` from ``-0.87`` (left of every root). For a polynomial
    with real roots Laguerre's method started left of the roots increases monotonically to the
-   smallest root and converges cubically. (Two more steps from ``+0.87`` give ``l4``, which the
-   backward's gap guard needs, see below.)
+   smallest root and converges cubically.
 3. Eigenvector: the adjugate of ``Ah - l I`` is ``~ prod_{k>1}(l_k - l) q q^T``; its column with the
    largest diagonal entry, normalised, is a first estimate ``q1``.
 4. One Newton (Rayleigh-quotient / deflated inverse iteration) correction: with
@@ -31,18 +30,17 @@ contiguous ``(N,)`` tensor):
 
 Fallback criterion (per sample; those samples only are recomputed by ``torch.linalg.eigh`` in float64
 and cast back, so the fallback answer is at least as accurate as float64 ``eigh``). With
-``r = Ah q - rho q`` the final residual, ``gap_lb = -2 p'(rho) / p''(rho) = e3 / e2`` of
-``Ah - rho I`` (a lower bound on ``l2 - l1`` in normalised units: ``1/g2 <= 1/g2 + 1/g3 + 1/g4``,
-and at least a third of it) and ``u = eps_dtype (1 + |t| / f)`` the round-off level of ``Ah``, the
-Davis-Kahan ``sin(theta) <= |r| / gap`` bound gives the error estimate
+``r = Ah q - rho q`` the final residual and ``gap_lb`` a lower bound on ``l2 - rho`` in normalised
+units (``-p'(rho) / (p''(rho) / 2)`` of the deflated cubic, improved by one Newton step, which
+increases monotonically towards its smallest root from below), the Davis-Kahan
+``sin(theta) <= |r| / gap`` bound gives the error estimate
 
-    ``err = (|r| + 16 u) / gap_lb``
+    ``err = (|r| + 8 eps_dtype) / gap_lb``
 
-and a sample falls back when ``err > tol`` (``tol = 2e-5`` float32, ``1e-9`` float64), or when the
-backward's gap guard would be active (``eps_guard > 0.01 gap_lb``, see below), or when anything is not
-finite (a zero matrix, a multiple of the identity, an exactly repeated smallest eigenvalue all give
-``gap_lb = 0``). So the fast path never returns a wrong answer: its result is within ``err`` of the
-exact eigenvector of the given (rounded) input.
+and a sample falls back when ``err > FALLBACK_TOL`` (``5e-5`` float32, ``1e-8`` float64) or when
+anything is not finite (a zero matrix, a multiple of the identity, an exactly repeated smallest
+eigenvalue all give ``gap_lb = 0``). So the fast path never returns a wrong answer: its result is
+within ``err`` of the exact eigenvector of the given (rounded) input.
 
 Count: every call records how many samples fell back; ``last_fallback_count()`` returns it for the
 last call and ``fallback_stats()`` returns the running totals (``reset_fallback_stats()`` zeroes them).
@@ -50,13 +48,13 @@ Deciding whether to fall back costs one host synchronisation (a ``nonzero``) per
 other host sync and no loop over samples.
 
 Backward: the implicit-function gradient of ``rotlearn.so3.qcqp``:
-``dL/dA = -sym((A - l1 I)^+ g q^T) + g_l1 q q^T``. Since ``q`` is the null vector of
-``A - l1 I``, ``(A - l1 I)^+ g = X (g - q (q.g))`` with ``X = (A - l1 I + c q q^T)^{-1}``, solved in
-closed form (adjugate of the normalised matrix, ``c = m f``). The gap guard of
-``implicit_grad_symmat`` (``1/gap -> gap / (gap^2 + eps^2)``, ``eps = gap_eps_rel max|l_k| + 1e-30``)
-is applied to first order, ``u = X Pg - eps^2 X^3 Pg``: the fast path only runs where
-``eps <= 0.01 gap``, where this differs from the exact guard by a relative ``(eps / gap)^4 <= 1e-8``.
-For fallback samples the backward is ``implicit_grad_symmat`` on the float64 ``eigh`` result.
+``dL/dA = -sym((A - l1 I)^+ g q^T) + g_l1 q q^T``. With ``M' = Ah - rho I + q q^T`` (``q`` is the
+null vector of ``Ah - rho I``, so ``M'`` has the eigenvalues ``l_k - l1`` on the complement of ``q``)
+and ``Pg = g - q (q.g)``, the gap guard of ``implicit_grad_symmat`` (``1/gap -> gap / (gap^2 + eps^2)``,
+``eps = gap_eps_rel max|l_k| + 1e-30``) is exactly ``u = (M' + eps^2 M'^{-1})^{-1} Pg``, solved in
+closed form (adjugates and determinants of 4x4 matrices; ``l4`` for ``max|l_k|`` from the deflated
+cubic's largest root). For fallback samples the backward is ``implicit_grad_symmat`` on the float64
+``eigh`` result.
 """
 from __future__ import annotations
 

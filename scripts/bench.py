@@ -1,0 +1,521 @@
+#!/usr/bin/env python
+"""rotlearn's benchmark suite (``make bench``): layers, fast-solver accuracy, training, data loading.
+
+Sections (all by default; name some to run only those):
+
+--layers   forward and forward + backward time of the rotation layers quat, 6D, svd9, A (eigh),
+           A (fast) and roma's A at B in {1e2, 1e3, 1e4, 1e5}, float32, as ratios to 6D, side by
+           side in one process (each repeat times every layer once, in turn; medians over repeats);
+           the fast solver's fallback counts; peak memory of each layer's forward + backward at the
+           largest B (each in a fresh process).
+--verify   the fast solver against float64 eigh on 1e6 adversarial matrices (quaternion error,
+           gradient error, fallbacks; ``rotlearn.so3.fast_eig_check``).
+--train    seconds per training epoch for each representation, through ``rotlearn.train.train``
+           (Lightning, the default callbacks and logger), synthetic Wahba (5 x 100 rotations x 100
+           matches) and ShapeNet airplanes (a part of the 200-batch epoch, extrapolated); each run in
+           a fresh process (peak RSS), configurations interleaved over repeats; and a breakdown of
+           one synthetic training step (data, network, loss, backward, optimiser).
+--data     KITTI-layout pairs/s decoding images and from the frame cache (demo data made by
+           ``scripts/make_demo_data.py`` in a temporary folder, ``rotlearn.data.kitti.measure_loading``).
+
+Writes ``<out-dir>/bench.md`` and ``bench.json`` (default outputs/bench) and, unless ``--docs ''``,
+docs/bench.md. ``--quick``: fewer repeats and epochs, 1e5 matrices for --verify (about a minute).
+Timings on a shared machine are noisy: the load average is recorded before and after each section.
+
+    python scripts/bench.py                 # everything, a few minutes on 2 cores
+    python scripts/bench.py --layers --quick
+    python scripts/bench.py --layers --device cuda --batch-sizes 10000 100000 1000000
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+REPO = Path(__file__).resolve().parents[1]
+SHAPENET_ROOT = REPO.parent / "shared" / "data" / "shapenet_airplane"
+AUTHORS_EPOCH_S = (0.7, 0.9)  # the authors' code, synthetic Wahba epoch on 2 cores (NOTES.md 4.1)
+
+# (label, Hydra overrides) of the training runs
+TRAIN_CONFIGS = [
+    ("quat", ["rep=quat"]),
+    ("6D", ["rep=6D"]),
+    ("svd9", ["rep=svd9"]),
+    ("A (eigh)", ["rep=A", "rep.solver=eigh"]),
+    ("A (fast)", ["rep=A", "rep.solver=fast"]),
+    ("A (fast), unfused PointNet", ["rep=A", "rep.solver=fast", "model.fused_pool=false"]),
+]
+
+
+# ------------------------------------------------------------------------------------------------
+# helpers
+# ------------------------------------------------------------------------------------------------
+
+def load() -> str:
+    """The 1/5/15-minute load averages, as ``uptime`` prints them."""
+    return ", ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def _status_mb(key: str) -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def reset_peak_rss() -> float:
+    """Reset the peak RSS to the current RSS (Linux ``clear_refs``); returns the current RSS, MB."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+    except OSError:
+        pass
+    return _status_mb("VmRSS")
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process (since ``reset_peak_rss``), MB."""
+    peak = _status_mb("VmHWM")
+    return peak if peak == peak else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def median(xs) -> float:
+    return statistics.median(xs) if xs else float("nan")
+
+
+def run_child(args: list[str], threads: int) -> dict:
+    """Run this script with ``args`` in a fresh process; it prints one JSON line last."""
+    env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
+    proc = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True, env=env, cwd=REPO)
+    if proc.returncode != 0:
+        raise RuntimeError(f"bench child {args} failed:\n{proc.stderr[-3000:]}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# ------------------------------------------------------------------------------------------------
+# layers
+# ------------------------------------------------------------------------------------------------
+
+def make_layers() -> dict:
+    """name -> (n_params, f: (B, n_params) -> (B, 3, 3))."""
+    from rotlearn.representations import build_representation
+    from rotlearn.so3 import sixd_to_rotmat, special_procrustes, unitquat_to_rotmat
+    from rotlearn.so3.qcqp import theta_to_unitquat
+
+    layers = {
+        "quat": (4, build_representation("quat").to_rotmat),
+        "6D": (6, sixd_to_rotmat),
+        "svd9": (9, lambda x: special_procrustes(x.unflatten(-1, (3, 3)))),
+        "A (eigh)": (10, lambda x: unitquat_to_rotmat(theta_to_unitquat(x, solver="eigh"))),
+        "A (fast)": (10, lambda x: unitquat_to_rotmat(theta_to_unitquat(x, solver="fast"))),
+    }
+    try:
+        import roma
+
+        layers["A (roma)"] = (10, lambda x: unitquat_to_rotmat(roma.symmatrixvec_to_unitquat(x)))
+    except ImportError:
+        pass
+    return layers
+
+
+def _layer_inputs(n: int, B: int, device: str, gen: torch.Generator):
+    return torch.randn(B, n, generator=gen).to(device), torch.randn(B, 3, 3, generator=gen).to(device)
+
+
+def _fwd_bwd(fn, x, G):
+    xg = x.detach().requires_grad_()
+    (fn(xg) * G).sum().backward()
+
+
+def time_layers(batch_sizes, repeats: int, warmup: int, device: str, clock=time.perf_counter, seed: int = 0) -> dict:
+    """Median forward / forward+backward ms per (B, layer), side by side; fast-solver fallbacks."""
+    from rotlearn.so3 import fast_eig
+
+    sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
+    gen = torch.Generator().manual_seed(seed)
+    layers = make_layers()
+    times, fallbacks = {}, {}
+    for B in batch_sizes:
+        inputs = {name: _layer_inputs(n, B, device, gen) for name, (n, _) in layers.items()}
+        samples = {name: ([], []) for name in layers}
+        fast_eig.reset_fallback_stats()
+        for rep in range(warmup + repeats):
+            for name, (_, fn) in layers.items():
+                x, G = inputs[name]
+                for k, call in enumerate((lambda: _no_grad(fn, x), lambda: _fwd_bwd(fn, x, G))):
+                    sync()
+                    t0 = clock()
+                    call()
+                    sync()
+                    if rep >= warmup:
+                        samples[name][k].append((clock() - t0) * 1e3)
+        st = fast_eig.fallback_stats()
+        fallbacks[B] = {"fallbacks": st["fallbacks"], "samples": st["samples"], "small_batch_calls": st["small_batch_calls"],
+                        "calls": st["calls"]}
+        for name in layers:
+            times[f"{B}|{name}"] = (median(samples[name][0]), median(samples[name][1]))
+    return {"times": times, "fallbacks": fallbacks, "layers": list(layers)}
+
+
+def _no_grad(fn, x):
+    with torch.no_grad():
+        fn(x)
+
+
+def child_layer_memory(name: str, B: int) -> dict:
+    """Peak RSS increase (MB) of one forward + backward of layer ``name`` at batch ``B`` (fresh process)."""
+    layers = make_layers()
+    n, fn = layers[name]
+    x, G = _layer_inputs(n, B, "cpu", torch.Generator().manual_seed(0))
+    _fwd_bwd(fn, x, G)  # warm-up: one-off allocations of the libraries
+    del fn
+    base = reset_peak_rss()
+    _fwd_bwd(layers[name][1], x, G)
+    return {"peak_mb": peak_rss_mb() - base}
+
+
+def layer_section(args) -> tuple[list[str], dict]:
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    res = time_layers(args.batch_sizes, args.repeats, args.warmup, args.device, clock)
+    mem = {}
+    if args.device == "cpu":
+        Bm = max(args.batch_sizes)
+        for name in res["layers"]:
+            mem[name] = run_child(["--child-layer-memory", name, str(Bm)], args.threads)["peak_mb"]
+    from rotlearn.so3.fast_eig import SMALL_BATCH
+
+    lines = ["## Rotation layers", "",
+             f"float32, device {args.device}, {torch.get_num_threads()} threads, median of {args.repeats} repeats "
+             f"(after {args.warmup} warm-up), ms of {'process CPU' if args.clock == 'cpu' else 'wall-clock'} time. fwd: forward under no_grad; f+b: forward + backward of "
+             "(R * G).sum() to a rotation matrix R; ratios are to 6D at the same B. "
+             f"A (fast) takes the exact eigh route below B = {SMALL_BATCH} on CPU.", "",
+             "| B | layer | fwd ms | f+b ms | fwd / 6D | f+b / 6D |", "|---:|:---|---:|---:|---:|---:|"]
+    for B in args.batch_sizes:
+        ref_f, ref_b = res["times"][f"{B}|6D"]
+        for name in res["layers"]:
+            tf, tb = res["times"][f"{B}|{name}"]
+            lines.append(f"| {B} | {name} | {tf:.3f} | {tb:.3f} | {tf / ref_f:.2f} | {tb / ref_b:.2f} |")
+    lines += ["", "A (fast) over A (eigh), forward + backward: "
+              + ", ".join(f"B = {B}: {res['times'][f'{B}|A (fast)'][1] / res['times'][f'{B}|A (eigh)'][1]:.2f}x"
+                          for B in args.batch_sizes), ""]
+    lines.append("Fallbacks of A (fast) during the timing runs (random Gaussian inputs): "
+                 + "; ".join(f"B = {B}: {f['fallbacks']} of {f['samples']}"
+                             + (" (small-batch eigh route)" if f["small_batch_calls"] else "")
+                             for B, f in res["fallbacks"].items()))
+    if mem:
+        lines += ["", f"Peak memory (RSS increase, MB) of one forward + backward at B = {max(args.batch_sizes)}: "
+                  + ", ".join(f"{k} {v:.0f}" for k, v in mem.items())]
+    res["peak_mb"] = mem
+    return lines, res
+
+
+# ------------------------------------------------------------------------------------------------
+# verify
+# ------------------------------------------------------------------------------------------------
+
+def verify_section(args) -> tuple[list[str], dict]:
+    from rotlearn.so3.fast_eig_check import verify_fast_eig
+
+    t0 = time.perf_counter()
+    rep = verify_fast_eig(args.verify_n)
+    secs = time.perf_counter() - t0
+    lines = ["## Fast solver accuracy", "",
+             f"{rep['n']:,} adversarial matrices (`rotlearn.so3.fast_eig_check.adversarial_symmats`: random, scaled "
+             "1e-8..1e8, shifted, nearly and exactly degenerate, near 180 degrees), fast path forced at every batch "
+             "size, against float64 `eigh`. Error: angle (rad) between q and the eigenspace of l1; gradient: relative "
+             "error against the eigh path's analytic gradient where q is well conditioned (relative gap > 1e-2, "
+             f"q_w > 1e-3). {secs:.0f} s.", "",
+             "| input | max error (rad) | target | over target | fallbacks | max grad rel. err | median grad rel. err | non-finite |",
+             "|:---|---:|---:|---:|---:|---:|---:|---:|"]
+    for dt in ("float64", "float32"):
+        r = rep[dt]
+        lines.append(f"| {dt} | {r['max_err_rad']:.2e} | {r['target_rad']:.0e} | {r['over_target']} | "
+                     f"{r['fallbacks']} ({100 * r['fallbacks'] / rep['n']:.1f} %) | {r['max_grad_rel']:.2e} | "
+                     f"{r['median_grad_rel']:.2e} | {r['nonfinite']} |")
+    rep["seconds"] = secs
+    return lines, rep
+
+
+# ------------------------------------------------------------------------------------------------
+# training
+# ------------------------------------------------------------------------------------------------
+
+def train_loop_timer():
+    """A Lightning callback recording, per training epoch, the seconds from its start to its last
+    batch's end (the training loop without validation and checkpointing) in ``times``."""
+    import lightning as L
+
+    class TrainLoopTimer(L.Callback):
+        def __init__(self):
+            self.times: list[float] = []
+            self.batches: list[int] = []
+
+        def on_train_epoch_start(self, trainer, pl_module):
+            self._t0, self._t1, self._n = time.perf_counter(), time.perf_counter(), 0
+
+        def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx):
+            self._t1 = time.perf_counter()
+            self._n += 1
+
+        def on_train_epoch_end(self, trainer, pl_module):
+            self.times.append(self._t1 - self._t0)
+            self.batches.append(self._n)
+
+    return TrainLoopTimer()
+
+
+def child_train(spec: str) -> dict:
+    """One training run (fresh process): ``spec`` is JSON ``{"overrides": [...], "epochs": E}``."""
+    import csv
+    import warnings
+
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+    from omegaconf import open_dict
+
+    from rotlearn import train as train_mod
+
+    warnings.filterwarnings("ignore")
+    spec = json.loads(spec)
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        cfg = compose(config_name="train", overrides=["test=false", *spec["overrides"]])
+    out = tempfile.mkdtemp(prefix="rotlearn_bench_")
+    timer = train_loop_timer()
+    build_trainer = train_mod.build_trainer
+
+    def with_timer(cfg):
+        trainer = build_trainer(cfg)
+        trainer.callbacks.append(timer)
+        return trainer
+
+    train_mod.build_trainer = with_timer
+    try:
+        with open_dict(cfg):
+            cfg.paths.output_dir = out
+            cfg.trainer.max_epochs = spec["epochs"]
+            cfg.trainer.enable_progress_bar = False
+            cfg.trainer.enable_model_summary = False
+        t0 = time.perf_counter()
+        train_mod.train(cfg)
+        total = time.perf_counter() - t0
+        epochs = [float(r["epoch_time_s"]) for r in csv.DictReader(open(Path(out) / "history.csv"))]
+    finally:
+        shutil.rmtree(out, ignore_errors=True)
+    return {"epoch_s": epochs, "loop_s": timer.times, "batches": timer.batches, "total_s": total,
+            "peak_mb": peak_rss_mb()}
+
+
+def step_breakdown(repeats: int, threads: int) -> dict:
+    """Median ms of the parts of one synthetic training step, for A (fast) with and without the
+    fused PointNet pooling and for 6D, interleaved: data (a fifth of an epoch's draw), forward
+    (network), loss (representation + chordal loss), backward, optimiser step."""
+    from rotlearn.data.synthetic import make_wahba_problems
+    from rotlearn.module import RotationModule
+    from rotlearn.predictions import RotationPrediction
+
+    torch.set_num_threads(threads)
+    gen = torch.Generator().manual_seed(0)
+    configs = {"A (fast)": dict(rep="A"), "A (fast), unfused PointNet": dict(rep="A", model_kwargs={"fused_pool": False}),
+               "6D": dict(rep="6D")}
+    mods = {}
+    for name, kw in configs.items():
+        torch.manual_seed(0)
+        m = RotationModule(**kw)
+        mods[name] = (m, m.configure_optimizers())
+    parts = ("data", "forward", "loss", "backward", "optimizer")
+    samples = {name: {p: [] for p in parts} for name in configs}
+    for rep in range(repeats + 2):
+        for name, (m, opt) in mods.items():
+            t = [time.perf_counter()]
+            batch = {k: v[:100] for k, v in make_wahba_problems(500, 100, 180.0, 0.01, gen).items()}
+            t.append(time.perf_counter())
+            opt.zero_grad()
+            params = m(batch["input"])
+            t.append(time.perf_counter())
+            loss = m.loss_fn(RotationPrediction(m.rep, params), batch["target"]).mean()
+            t.append(time.perf_counter())
+            loss.backward()
+            t.append(time.perf_counter())
+            opt.step()
+            t.append(time.perf_counter())
+            if rep >= 2:
+                for i, p in enumerate(parts):
+                    scale = 0.2 if p == "data" else 1.0
+                    samples[name][p].append((t[i + 1] - t[i]) * 1e3 * scale)
+    return {name: {p: median(v) for p, v in d.items()} for name, d in samples.items()}
+
+
+def train_section(args) -> tuple[list[str], dict]:
+    quick = args.quick
+    epochs = 3 if quick else 4
+    repeats = 1 if quick else args.train_repeats
+    syn = {label: [] for label, _ in TRAIN_CONFIGS}
+    for _ in range(repeats):
+        for label, ov in TRAIN_CONFIGS:
+            syn[label].append(run_child(["--child-train", json.dumps({"overrides": ov, "epochs": epochs})], args.threads))
+    shapenet = {}
+    sn_batches = 10 if quick else args.shapenet_batches
+    if SHAPENET_ROOT.is_dir() and not args.no_shapenet:
+        for label, ov in TRAIN_CONFIGS[:5]:
+            sov = [*ov, "data=shapenet", f"data.root={SHAPENET_ROOT}", f"trainer.limit_train_batches={sn_batches}",
+                   "data.n_val_clouds=5"]
+            shapenet[label] = run_child(["--child-train", json.dumps({"overrides": sov, "epochs": 2})], args.threads)
+    steps = step_breakdown(5 if quick else 10, args.threads)
+
+    def rest(xs):  # epochs after the first (warm-up)
+        return xs[1:] if len(xs) > 1 else xs
+
+    lines = ["## Training", "",
+             f"Synthetic Wahba (5 batches x 100 rotations x 100 matches, PointNet, chordal loss, Adam), "
+             f"`rotlearn.train.train` with the default callbacks (checkpoints, history) and TensorBoard logger, no "
+             f"progress bar, {args.threads} threads; each run a fresh process of {epochs} epochs, median over the "
+             f"epochs after the first and over {repeats} interleaved repeat(s). epoch: the whole epoch "
+             "(training, validation on 100 problems, checkpointing: `history.csv`); train loop: first batch start to "
+             "last batch end. The authors' code: 0.7-0.9 s per epoch on 2 cores.", "",
+             "| representation | epoch s | train loop s | / authors' 0.8 s | peak RSS MB |", "|:---|---:|---:|---:|---:|"]
+    res = {"synthetic": {}, "shapenet": {}, "step_ms": steps}
+    for label, runs in syn.items():
+        ep = median([t for r in runs for t in rest(r["epoch_s"])])
+        lp = median([t for r in runs for t in rest(r["loop_s"])])
+        pk = max(r["peak_mb"] for r in runs)
+        res["synthetic"][label] = {"epoch_s": ep, "loop_s": lp, "peak_mb": pk, "runs": runs}
+        lines.append(f"| {label} | {ep:.3f} | {lp:.3f} | {ep / 0.8:.2f} | {pk:.0f} |")
+    if shapenet:
+        lines += ["", f"ShapeNet airplanes ({SHAPENET_ROOT.name}: 2,290 clouds, the first half of each cloud's points, "
+                  f"10 rotations per batch): {sn_batches} of the 200 batches of an epoch, second epoch, "
+                  "extrapolated to 200 batches (training loop only).", "",
+                  "| representation | s / epoch (200 batches) | ms / batch | peak RSS MB |", "|:---|---:|---:|---:|"]
+        for label, r in shapenet.items():
+            per_batch = r["loop_s"][-1] / r["batches"][-1]
+            res["shapenet"][label] = {"epoch_s": per_batch * 200, "batch_ms": per_batch * 1e3, "peak_mb": r["peak_mb"],
+                                      "run": r}
+            lines.append(f"| {label} | {per_batch * 200:.1f} | {per_batch * 1e3:.1f} | {r['peak_mb']:.0f} |")
+    lines += ["", "One synthetic training step, without Lightning (ms, median): data = a fifth of one epoch's "
+              "draw; forward = the network; loss = the representation's layer + chordal loss.", "",
+              "| model | data | forward | loss | backward | optimiser | total |", "|:---|---:|---:|---:|---:|---:|---:|"]
+    for name, d in steps.items():
+        lines.append(f"| {name} | " + " | ".join(f"{d[p]:.1f}" for p in d) + f" | {sum(d.values()):.1f} |")
+    return lines, res
+
+
+# ------------------------------------------------------------------------------------------------
+# data loading
+# ------------------------------------------------------------------------------------------------
+
+def data_section(args) -> tuple[list[str], dict]:
+    from rotlearn.data.kitti import measure_loading
+
+    tmp = tempfile.mkdtemp(prefix="rotlearn_bench_data_")
+    res = {}
+    try:
+        frames = 41 if args.quick else 81
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, str(REPO / "scripts" / "make_demo_data.py"), "--out", tmp, "--frames",
+                        str(frames), "--mav-frames", "20"], check=True, capture_output=True, cwd=REPO,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+        res["demo_data_s"] = time.perf_counter() - t0
+        for size in (224, 64):
+            res[size] = measure_loading(Path(tmp) / "kitti", "00", size, "image_2", frames - 1)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    lines = ["## Data loading", "",
+             f"KITTI layout (demo data of `scripts/make_demo_data.py`, PNG frames), sequence 00, {frames - 1} "
+             "consecutive colour pairs, one process, `rotlearn.data.kitti.measure_loading`.", "",
+             "| image size | pairs/s decoding PNGs | pairs/s from the cache | cache build s |", "|---:|---:|---:|---:|"]
+    for size in (224, 64):
+        r = res[size]
+        lines.append(f"| {size} | {r['pairs_per_s_uncached']:.0f} | {r['pairs_per_s_cached']:.0f} | {r['cache_build_s']:.2f} |")
+    return lines, {str(k): v for k, v in res.items()}
+
+
+# ------------------------------------------------------------------------------------------------
+
+SECTIONS = {"layers": layer_section, "verify": verify_section, "train": train_section, "data": data_section}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    for name in SECTIONS:
+        ap.add_argument(f"--{name}", action="store_true", help=f"run the {name} section")
+    ap.add_argument("--quick", action="store_true", help="fewer repeats and epochs, smaller --verify")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--device", choices=["cpu", "cuda"], default="cpu", help="device of the layer timings")
+    ap.add_argument("--batch-sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
+    ap.add_argument("--repeats", type=int, default=None, help="layer timing repeats (default 15, --quick 5)")
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
+                    help="layer timings: wall-clock, or process CPU time (steadier on a loaded machine, with --threads 1)")
+    ap.add_argument("--verify-n", type=int, default=None, help="matrices for --verify (default 1e6, --quick 1e5)")
+    ap.add_argument("--train-repeats", type=int, default=2)
+    ap.add_argument("--shapenet-batches", type=int, default=20)
+    ap.add_argument("--no-shapenet", action="store_true")
+    ap.add_argument("--out-dir", default=str(REPO / "outputs" / "bench"))
+    ap.add_argument("--docs", default=str(REPO / "docs" / "bench.md"), help="also write the report here ('' for no)")
+    ap.add_argument("--child-layer-memory", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--child-train", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    if args.child_layer_memory:
+        print(json.dumps(child_layer_memory(args.child_layer_memory[0], int(args.child_layer_memory[1]))))
+        return
+    if args.child_train:
+        print(json.dumps(child_train(args.child_train)))
+        return
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: CUDA is not available")
+    args.repeats = args.repeats or (5 if args.quick else 15)
+    args.verify_n = args.verify_n or (100_000 if args.quick else 1_000_000)
+    chosen = [n for n in SECTIONS if getattr(args, n)] or list(SECTIONS)
+
+    now = datetime.datetime.now(datetime.timezone.utc)
+    lines = [f"# rotlearn benchmark, {now:%Y-%m-%d %H:%M} UTC", "",
+             f"- machine: {cpu_name()}, {os.cpu_count()} logical CPUs; torch {torch.__version__}, "
+             f"{args.threads} threads; python {platform.python_version()}",
+             f"- command: `python scripts/bench.py {' '.join(sys.argv[1:])}`".replace("`python scripts/bench.py `",
+                                                                                     "`python scripts/bench.py`"),
+             "- the load average (1, 5, 15 min) before and after each section is given with it: other processes "
+             "make timings slower and noisier; ratios measured side by side are the robust numbers", ""]
+    report = {"date": now.isoformat(), "machine": cpu_name(), "threads": args.threads, "torch": torch.__version__}
+    for name in chosen:
+        before, t0 = load(), time.perf_counter()
+        print(f"[bench] {name} ...", file=sys.stderr, flush=True)
+        sec_lines, sec = SECTIONS[name](args)
+        secs = time.perf_counter() - t0
+        lines += sec_lines + ["", f"_{name}: {secs:.0f} s; load average before {before}, after {load()}_", ""]
+        report[name] = {**sec, "seconds": secs, "load_before": before, "load_after": load()}
+    text = "\n".join(lines)
+    print(text)
+    out = Path(args.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bench.md").write_text(text)
+    (out / "bench.json").write_text(json.dumps(report, indent=1, default=str) + "\n")
+    if args.docs:
+        Path(args.docs).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.docs).write_text(text)
+
+
+if __name__ == "__main__":
+    main()

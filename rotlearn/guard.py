@@ -50,6 +50,7 @@ class NonFiniteGuard(L.Callback):
         self.mode = mode
         self.skipped = 0  # batches skipped over the whole run (restored on resume)
         self._batch_idx = -1
+        self._error: str | None = None  # mode error under DDP: raised on all ranks at the next step
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         pl_module.nonfinite_guard = self
@@ -68,9 +69,16 @@ class NonFiniteGuard(L.Callback):
         return f"training batch {batch_idx} of epoch {pl_module.current_epoch} (rank {pl_module.global_rank})"
 
     def _bad(self, pl_module: L.LightningModule, batch_idx: int, what: str) -> bool:
-        """Raise (mode error) or count and log a skipped batch (mode skip); True means skip."""
+        """Raise (mode error) or count and log a skipped batch (mode skip); True means skip.
+
+        Under DDP, mode error defers the raise to ``on_before_optimizer_step``, where every rank
+        learns of it and raises the same error (a rank raising alone would leave the others hanging).
+        """
         message = f"{what} in {self._where(pl_module, batch_idx)}"
         if self.mode == "error":
+            if pl_module.trainer.world_size > 1:
+                self._error = self._error or message
+                return True
             raise NonFiniteError(f"{message} (set nonfinite=skip to skip such batches)")
         self.skipped += 1
         log.warning("skipping %s (%d skipped so far)", message, self.skipped)
@@ -95,8 +103,14 @@ class NonFiniteGuard(L.Callback):
 
     def skipped_loss(self, pl_module: L.LightningModule) -> torch.Tensor:
         """A zero loss through every parameter: a skipped batch still runs backward (DDP's all-reduce
-        needs every rank to) with all-zero gradients, and its optimiser step is dropped."""
+        needs every rank to) with all-zero gradients, and its optimiser step is dropped.
+
+        Under DDP the other ranks log this step's training metrics, which synchronises them, so the
+        module logs zeros with weight 0 here (``log_skipped``): every rank makes the same collectives.
+        """
         self._drop_step = True
+        if pl_module.trainer.world_size > 1:
+            pl_module.log_skipped()
         return torch.stack([(p * 0.0).sum() for p in pl_module.parameters() if p.requires_grad]).sum()
 
     def on_train_batch_start(self, trainer: L.Trainer, pl_module: L.LightningModule, batch: Any, batch_idx: int) -> None:
@@ -113,6 +127,10 @@ class NonFiniteGuard(L.Callback):
                 drop = self._bad(pl_module, self._batch_idx, f"non-finite gradient ({n_bad} NaN/Inf entries)")
         if trainer.world_size > 1:  # a batch skipped on one rank drops the step on all: weights stay equal
             drop = trainer.strategy.reduce_boolean_decision(drop, all=False)
+            if drop and self.mode == "error":
+                errors = [None] * trainer.world_size
+                torch.distributed.all_gather_object(errors, self._error)
+                raise NonFiniteError("; ".join(e for e in errors if e) + " (set nonfinite=skip to skip such batches)")
         if drop:
             for p in params:
                 p.grad = None  # optimisers skip parameters without a gradient: no update at all

@@ -96,12 +96,19 @@ class RotationModule(L.LightningModule):
         loss = loss.mean()
         if guard is not None and guard.check_loss(self, loss, batch_idx):
             return guard.skipped_loss(self)
-        n = len(err)
+        self._log_train(loss, err.mean(), len(err))
+        return loss
+
+    def _log_train(self, loss: torch.Tensor, err_mean: torch.Tensor, n: int) -> None:
         sync = self.trainer.world_size > 1  # epoch averages over all ranks' batches
         self.log("train/loss", loss, on_step=True, on_epoch=True, prog_bar=True, batch_size=n, sync_dist=sync)
-        self.log("train/err_mean_deg", err.mean(), on_step=False, on_epoch=True, prog_bar=True, batch_size=n,
+        self.log("train/err_mean_deg", err_mean, on_step=False, on_epoch=True, prog_bar=True, batch_size=n,
                  sync_dist=sync)
-        return loss
+
+    def log_skipped(self) -> None:
+        """A batch skipped by the non-finite guard under DDP: the same logging calls, weight 0."""
+        zero = torch.zeros((), device=self.device)
+        self._log_train(zero, zero, 0)
 
     def _eval_step(self, stage: str, batch: dict[str, torch.Tensor]) -> None:
         loss, err, pred = self._step(batch)

@@ -22,15 +22,15 @@ class Poison(L.Callback):
     """Makes chosen training batches non-finite: ``what`` is input, target (a NaN/Inf entry written
     into the batch), output (the network's), loss or grad (of the first parameter).
 
-    ``at``: ``[[epoch, batch], ...]``; ``value``: ``nan`` or ``inf``.
+    ``at``: ``[[epoch, batch], ...]``; ``value``: ``nan`` or ``inf``; ``rank``: only on this rank (None: all).
     """
 
-    def __init__(self, what: str, at: list, value: str = "nan"):
-        self.what, self.at, self.value = what, {tuple(a) for a in at}, float(value)
+    def __init__(self, what: str, at: list, value: str = "nan", rank: int | None = None):
+        self.what, self.at, self.value, self.rank = what, {tuple(a) for a in at}, float(value), rank
         self._handle = None
 
     def on_train_batch_start(self, trainer, pl_module, batch, batch_idx):
-        if (trainer.current_epoch, batch_idx) not in self.at:
+        if (trainer.current_epoch, batch_idx) not in self.at or self.rank not in (None, trainer.global_rank):
             return
         bad = self.value
         if self.what in ("input", "target"):

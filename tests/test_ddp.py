@@ -97,3 +97,25 @@ def test_ddp_configs_compose():
     assert (gpu.trainer.strategy, gpu.trainer.accelerator, gpu.trainer.num_nodes) == ("ddp", "gpu", 1)
     cpu = compose_config(["trainer=ddp_cpu"])
     assert (cpu.trainer.strategy, cpu.trainer.accelerator, cpu.trainer.devices) == ("ddp", "cpu", 2)
+
+
+@pytest.mark.parametrize("mode", ["error", "skip"])
+def test_ddp_non_finite_batch_on_one_rank(tmp_path, mode):
+    """A NaN input on rank 1 only: error stops every rank with rank 1's message (no rank left hanging);
+    skip drops the step on both ranks and the run finishes with the batch counted."""
+    poison = "+callbacks.poison={_target_:probes.Poison,what:input,at:[[1,0]],rank:1}"
+    cmd = [sys.executable, "train.py", "trainer=ddp_cpu", "logger=none", "trainer.max_epochs=2",
+           "trainer.enable_progress_bar=false", "trainer.enable_model_summary=false", f"nonfinite={mode}", poison,
+           *TINY, f"hydra.run.dir={tmp_path}"]
+    env = {**os.environ, "PYTHONPATH": str(REPO / "tests")}
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=240)
+    metrics = json.loads((tmp_path / "metrics.json").read_text())
+    message = "non-finite values (input: 1 NaN, 0 Inf) in training batch 0 of epoch 1 (rank 1)"
+    if mode == "error":
+        assert proc.returncode != 0
+        assert metrics["status"] == "failed" and message in metrics["error"]
+        assert message in (tmp_path / "error.txt").read_text()
+    else:
+        assert proc.returncode == 0, proc.stderr[-3000:]
+        assert metrics["train/skipped_batches"] == 1.0 and metrics["epochs"] == 2
+        assert f"skipping {message}" in proc.stdout + proc.stderr

@@ -39,3 +39,17 @@ def test_registered_and_wrong_input_fails_clearly():
         net(torch.randn(2, 6, 64, 64))
     with pytest.raises(ValueError, match="input_shape"):
         CNN(out_dim=4, input_shape=(64, 6))
+
+
+def test_kaiming_init_makes_the_output_depend_on_the_input():
+    """PyTorch's default init leaves seven units' output almost constant across inputs (bias-dominated)."""
+    x = torch.rand(16, 6, 64, 64)
+    spread = {}
+    for init in ("kaiming", "torch"):
+        torch.manual_seed(0)
+        net = CNN(out_dim=10, input_shape=(6, 64, 64), channels=(16, 32, 64, 128, 128, 128, 128), hidden=128, init=init)
+        with torch.no_grad():
+            spread[init] = net(x).std(0).mean().item()
+    assert spread["kaiming"] > 100 * spread["torch"]
+    with pytest.raises(ValueError, match="model.init='xavier' is not valid"):
+        CNN(out_dim=4, input_shape=(6, 32, 32), init="xavier")

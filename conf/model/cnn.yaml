@@ -3,3 +3,4 @@
 name: cnn
 channels: [64, 128, 256, 512, 1024, 1024, 1024]
 hidden: 512
+init: kaiming               # kaiming (PReLU gain, zero biases) | torch (PyTorch's default init)

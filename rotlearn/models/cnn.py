@@ -22,10 +22,15 @@ class CNN(nn.Module):
             features is computed from it, so any image size works (e.g. 64 for quick CPU runs).
         channels: output channels of the conv units (paper: 64, 128, 256, 512, 1024, 1024, 1024).
         hidden: width of the hidden linear layer (paper: 512).
+        init: ``kaiming`` (default): weights Kaiming-normal for the PReLU slope 0.25, biases 0, so that
+            the output depends on the input from the start; ``torch``: PyTorch's default init, under
+            which seven stacked units shrink the input's effect on the output to about 1e-5 of the
+            bias's and a rep=A model stays at the mean rotation for hundreds of steps.
     """
 
     def __init__(self, out_dim: int, input_shape: Sequence[int],
-                 channels: Sequence[int] = (64, 128, 256, 512, 1024, 1024, 1024), hidden: int = 512):
+                 channels: Sequence[int] = (64, 128, 256, 512, 1024, 1024, 1024), hidden: int = 512,
+                 init: str = "kaiming"):
         super().__init__()
         input_shape = tuple(int(v) for v in input_shape)
         if len(input_shape) != 3 or min(input_shape) <= 0:
@@ -42,6 +47,13 @@ class CNN(nn.Module):
         self.flat_dim = c * h * w
         self.head = nn.Sequential(nn.Linear(self.flat_dim, hidden), nn.PReLU(), nn.Linear(hidden, out_dim))
         self.input_shape = input_shape
+        if init == "kaiming":
+            for m in self.modules():
+                if isinstance(m, (nn.Conv2d, nn.Linear)):
+                    nn.init.kaiming_normal_(m.weight, a=0.25, nonlinearity="leaky_relu")
+                    nn.init.zeros_(m.bias)
+        elif init != "torch":
+            raise ValueError(f"model.init={init!r} is not valid; allowed: kaiming, torch")
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         if x.ndim != 4 or tuple(x.shape[1:]) != self.input_shape:

@@ -103,3 +103,21 @@ def test_sweep_summary_marks_trials_without_metrics_missing(tmp_path):
     rows = summarize_sweep(tmp_path, "val/err_mean_deg")
     assert [(r["job"], r["status"], r["objective"], r["error"]) for r in rows] == [
         (0, "completed", 3.0, ""), (1, "failed", None, "ValueError: x"), (2, "missing", None, "")]
+
+
+def test_launcher_configs_compose():
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base="1.3"):
+        slurm = compose("train", overrides=["hydra/launcher=slurm", "hydra.launcher.partition=gpu"],
+                        return_hydra_config=True).hydra.launcher
+        plain = compose("train", overrides=["hydra/launcher=submitit_slurm"], return_hydra_config=True).hydra.launcher
+        joblib = compose("train", overrides=["hydra/launcher=joblib"], return_hydra_config=True).hydra.launcher
+        optuna = compose("train", overrides=["hparams_search=optuna_lr"], return_hydra_config=True).hydra
+    assert slurm._target_ == plain._target_ == "hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher"
+    assert (slurm.partition, slurm.gpus_per_node, slurm.timeout_min, slurm.cpus_per_task) == ("gpu", 1, 720, 8)
+    assert joblib._target_.endswith("JoblibLauncher")
+    assert optuna.mode.name == "MULTIRUN" and optuna.sweeper.direction == "minimize"
+    assert optuna.sweeper.params == {"optim.lr": "tag(log, interval(1.0e-5, 1.0e-2))"}

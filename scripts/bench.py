@@ -369,7 +369,7 @@ def step_breakdown(repeats: int, threads: int) -> dict:
 
 def train_section(args) -> tuple[list[str], dict]:
     quick = args.quick
-    epochs = 3 if quick else 4
+    epochs = 3 if quick else 5
     repeats = 1 if quick else args.train_repeats
     syn = {label: [] for label, _ in TRAIN_CONFIGS}
     for _ in range(repeats):
@@ -463,12 +463,12 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", choices=["cpu", "cuda"], default="cpu", help="device of the layer timings")
     ap.add_argument("--batch-sizes", type=int, nargs="+", default=[100, 1000, 10000, 100000])
-    ap.add_argument("--repeats", type=int, default=None, help="layer timing repeats (default 15, --quick 5)")
+    ap.add_argument("--repeats", type=int, default=None, help="layer timing repeats (default 11, --quick 5)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
                     help="layer timings: wall-clock, or process CPU time (steadier on a loaded machine, with --threads 1)")
     ap.add_argument("--verify-n", type=int, default=None, help="matrices for --verify (default 1e6, --quick 1e5)")
-    ap.add_argument("--train-repeats", type=int, default=2)
+    ap.add_argument("--train-repeats", type=int, default=1, help="interleaved repeats of the training runs")
     ap.add_argument("--shapenet-batches", type=int, default=20)
     ap.add_argument("--no-shapenet", action="store_true")
     ap.add_argument("--out-dir", default=str(REPO / "outputs" / "bench"))
@@ -486,7 +486,7 @@ def main():
         return
     if args.device == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: CUDA is not available")
-    args.repeats = args.repeats or (5 if args.quick else 15)
+    args.repeats = args.repeats or (5 if args.quick else 11)
     args.verify_n = args.verify_n or (100_000 if args.quick else 1_000_000)
     chosen = [n for n in SECTIONS if getattr(args, n)] or list(SECTIONS)
 

@@ -277,12 +277,12 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     s1, c1 = _minors(M1)
     b00, b11, b22, b33 = _adj_diag(M1, s1, c1)
     b01, b02, b03, b12, b13, b23 = _adj_offdiag(M1, s1, c1)
-    cols = torch.stack([torch.stack(col) for col in (
-        (b00, b01, b02, b03), (b01, b11, b12, b13), (b02, b12, b22, b23), (b03, b13, b23, b33))])  # (4 col, 4, N)
-    diag = torch.stack([b00, b11, b22, b33])  # (4, N)
-    best = diag.argmax(0)  # (N,)
-    v = torch.take_along_dim(cols, best[None, None, :].expand(1, 4, -1), dim=0)[0]  # (4, N)
-    q1 = _normalize4(tuple(v.unbind(0)))
+    # pick column 0/1 and column 2/3 by their diagonal entries, then the better of the two
+    first01, first23 = b00 >= b11, b22 >= b33
+    va = tuple(torch.where(first01, x, y) for x, y in zip((b00, b01, b02, b03), (b01, b11, b12, b13)))
+    vb = tuple(torch.where(first23, x, y) for x, y in zip((b02, b12, b22, b23), (b03, b13, b23, b33)))
+    use_a = torch.where(first01, b00, b11) >= torch.where(first23, b22, b33)
+    q1 = _normalize4(tuple(torch.where(use_a, x, y) for x, y in zip(va, vb)))
 
     # one Newton correction with the deflated matrix
     y = _symmat_vec(S, q1)
@@ -395,7 +395,7 @@ class _MinEigFast(torch.autograd.Function):
             _STATS["last"] = 0
             ctx.fb = (evals, evecs, q)
             return q.to(A.dtype), l1.to(A.dtype)
-        T = work.reshape(N, 16)[:, list(_LOWER_FLAT)].T.contiguous()
+        T = work.reshape(N, 16).T.contiguous()[list(_LOWER_FLAT)]  # (10, N): row gather, no strided index
         q, l1, bad, saved = _fast_core(T, gap_eps_rel)
         idx = bad.nonzero().squeeze(1)  # the one host sync
         nfb = idx.numel()

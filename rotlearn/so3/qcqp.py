@@ -51,6 +51,8 @@ def unitquat_to_symmat(q: torch.Tensor) -> torch.Tensor:
 
 def check_finite_symmat(A: torch.Tensor) -> None:
     """Raise ``ValueError`` naming the first offending sample if ``A`` has a NaN or Inf entry."""
+    if A.numel() == 0 or bool(torch.isfinite(torch.stack(torch.aminmax(A))).all()):  # one pass; NaN propagates
+        return
     bad = ~torch.isfinite(A).flatten(-2).all(-1)
     if bad.any():
         idx = tuple(int(i) for i in bad.nonzero()[0])

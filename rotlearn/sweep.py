@@ -26,6 +26,8 @@ from hydra.types import RunMode
 from lightning.fabric.utilities.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 
+from rotlearn.train import write_json
+
 log = logging.getLogger(__name__)
 
 ERROR_FILE = "error.txt"
@@ -45,8 +47,6 @@ def worst_value() -> float:
 
 def record_failure(cfg: DictConfig, error: BaseException) -> Path:
     """Write ``error.txt`` (traceback) and ``metrics.json`` (status failed) into the run directory."""
-    from rotlearn.train import write_json
-
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     text = "".join(traceback.format_exception(type(error), error, error.__traceback__))

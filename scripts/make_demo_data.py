@@ -1,11 +1,13 @@
 """Write small demo datasets in the KITTI odometry and EuRoC (MAV) layouts from real photographs.
 
-Each sequence is a pinhole camera that only rotates, looking at one photograph (scikit-image's
-sample images, or the images in ``--images DIR``): the photograph is the view of a reference camera
-``K_src`` with the world's orientation, and frame ``k`` with orientation ``R_wk`` (camera-to-world)
-is the homography ``x_src ~ K_src R_wk K^-1 x_k`` of that view (cv2.warpPerspective). The relative
-rotations are therefore exact. Orientations are a bounded random walk, mostly yaw (a few degrees
-between consecutive frames, as in KITTI), small pitch and roll.
+Each sequence is a pinhole camera that only rotates, looking at one photograph (the sample
+photographs bundled in the scikit-image wheel, or the images in ``--images DIR``): the photograph is
+the view of a reference camera ``K_src`` with the world's orientation, and frame ``k`` with
+orientation ``R_wk`` (camera-to-world) is the homography ``x_src ~ K_src R_wk K^-1 x_k`` of that view
+(cv2.warpPerspective). The relative
+rotations are therefore exact. Orientations are a bounded random walk, mostly yaw (steps of
+``--yaw-step`` degrees std, default 8: larger than KITTI's few degrees, so that a small CPU model
+learns in minutes), small pitch and roll.
 
 Usage::
 
@@ -30,8 +32,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-SAMPLE_IMAGES = ("astronaut", "coffee", "chelsea", "rocket", "immunohistochemistry", "hubble_deep_field",
-                 "camera", "grass", "gravel", "brick", "moon", "coins")
+# Photographs that ship inside the scikit-image wheel (skimage/data/), read from disk: nothing is downloaded.
+SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ihc.png", "hubble_deep_field.jpg",
+                 "camera.png", "grass.png", "gravel.png", "brick.png", "moon.png", "coins.png")
 KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
 EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
 # A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
@@ -46,19 +49,26 @@ def load_images(folder: str | None) -> list[np.ndarray]:
     images = []
     if folder:
         for p in sorted(Path(folder).iterdir()):
+            if p.suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"):
+                continue
             img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-            if img is not None:
-                images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+            if img is None:
+                raise SystemExit(f"image {p} cannot be decoded")
+            images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
         if not images:
-            raise SystemExit(f"no readable images in {folder}")
+            raise SystemExit(f"no images (.png, .jpg, .bmp, .tif) in {folder}")
         return images
-    import skimage.data
-
+    try:
+        import skimage
+    except ImportError:
+        raise SystemExit("the default photographs come with scikit-image: pip install -e '.[demo]' "
+                         "(or pass --images DIR)") from None
+    folder = Path(skimage.__file__).parent / "data"
     for name in SAMPLE_IMAGES:
-        img = getattr(skimage.data, name)()
-        if img.ndim == 2:
-            img = np.repeat(img[..., None], 3, -1)
-        images.append(np.ascontiguousarray(img[..., :3]).astype(np.uint8))
+        img = cv2.imread(str(folder / name), cv2.IMREAD_COLOR)
+        if img is None:
+            raise SystemExit(f"scikit-image sample photograph {folder / name} not found or unreadable")
+        images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     return images
 
 
@@ -74,8 +84,8 @@ def axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
     return R
 
 
-def random_walk_orientations(n: int, rng: np.random.Generator, yaw_step_deg: float = 3.0,
-                             yaw_max_deg: float = 14.0) -> np.ndarray:
+def random_walk_orientations(n: int, rng: np.random.Generator, yaw_step_deg: float = 8.0,
+                             yaw_max_deg: float = 30.0) -> np.ndarray:
     """(n, 3, 3) camera-to-world rotations of a camera (x right, y down, z forward) that pans.
 
     Yaw (about y) walks with steps ~ N(0, yaw_step) reflected at +-yaw_max; pitch and roll walk with
@@ -118,10 +128,10 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
 
 
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
-                width: int = 320, height: int = 120) -> None:
+                width: int = 320, height: int = 120, yaw_step_deg: float = 8.0) -> None:
     (out / "poses").mkdir(parents=True, exist_ok=True)
     for s, seq in enumerate(KITTI_SEQUENCES):
-        R_w = random_walk_orientations(n_frames, rng)
+        R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
         frames = render(images[s % len(images)], R_w, width, height)
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
@@ -190,11 +200,11 @@ distortion_coefficients: [0.0, 0.0, 0.0, 0.0]
 
 
 def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
-                width: int = 188, height: int = 120, n_unmatched: int = 3) -> None:
+                width: int = 188, height: int = 120, n_unmatched: int = 3, yaw_step_deg: float = 8.0) -> None:
     R_bs = T_BS[:3, :3]
     t0 = 1403636579763555584
     for s, seq in enumerate(EUROC_SEQUENCES):
-        R_wc = random_walk_orientations(n_frames, rng)
+        R_wc = random_walk_orientations(n_frames, rng, yaw_step_deg)
         src = cv2.cvtColor(images[(s + 3) % len(images)], cv2.COLOR_RGB2GRAY)
         frames = render(src, R_wc, width, height, view_hfov_deg=60.0)
         cam = out / seq / "mav0" / "cam0"
@@ -233,14 +243,15 @@ def main() -> None:
     p.add_argument("--out", default="demo_data", help="output folder (gets kitti/ and euroc/)")
     p.add_argument("--images", default=None, help="folder of your own photographs (default: scikit-image's)")
     p.add_argument("--frames", type=int, default=100, help="frames per KITTI sequence")
-    p.add_argument("--mav-frames", type=int, default=200, help="frames per EuRoC sequence")
+    p.add_argument("--mav-frames", type=int, default=600, help="frames per EuRoC sequence")
+    p.add_argument("--yaw-step", type=float, default=8.0, help="std of the yaw step between frames (degrees)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     rng = np.random.default_rng(a.seed)
     images = load_images(a.images)
     out = Path(a.out)
-    write_kitti(out / "kitti", images, a.frames, rng)
-    write_euroc(out / "euroc", images, a.mav_frames, rng)
+    write_kitti(out / "kitti", images, a.frames, rng, yaw_step_deg=a.yaw_step)
+    write_euroc(out / "euroc", images, a.mav_frames, rng, yaw_step_deg=a.yaw_step)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,24 @@
+# @package _global_
+# A quick CPU run on the demo data of scripts/make_demo_data.py (KITTI layout, real photographs seen
+# by a camera that only rotates): 64 x 64 frames, test sequence 00, trained on the other seven, with
+# a narrow version of the paper's CNN (same 7 + 2 layers, 1/8 of the widths).
+#   python scripts/make_demo_data.py --out demo_data
+#   python train.py experiment=kitti_demo            (data.root=... for another folder)
+defaults:
+  - override /data: kitti
+  - override /logger: csv
+
+task_name: kitti_demo
+model:
+  channels: [16, 32, 64, 128, 128, 128, 128]
+  hidden: 128
+data:
+  root: demo_data/kitti
+  image_size: 64
+  test_seq: "00"
+  batch_size: 16
+optim:
+  lr: 1.0e-3
+trainer:
+  max_epochs: 25
+  enable_progress_bar: false

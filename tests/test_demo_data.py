@@ -1,0 +1,49 @@
+"""scripts/make_demo_data.py: the KITTI and EuRoC layouts it writes load, with exact targets."""
+import subprocess
+import sys
+
+import cv2
+import numpy as np
+import torch
+
+from conftest import REPO
+from rotlearn.data import build_datamodule
+from rotlearn.so3 import angular_distance_deg
+
+
+def test_demo_layouts_load_and_frames_follow_the_rotations(tmp_path):
+    photos = tmp_path / "photos"
+    photos.mkdir()
+    rng = np.random.default_rng(0)
+    for k in range(2):  # smooth random textures stand in for photographs
+        img = cv2.GaussianBlur(rng.integers(0, 256, (240, 320, 3), dtype=np.uint8), (0, 0), 3)
+        cv2.imwrite(str(photos / f"p{k}.png"), img)
+    out = tmp_path / "demo"
+    run = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--out", str(out), "--images", str(photos),
+                          "--frames", "4", "--mav-frames", "12"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert run.returncode == 0, run.stderr
+
+    kitti = build_datamodule("kitti", root=str(out / "kitti"), image_size=16, cache_dir=str(tmp_path / "c"))
+    kitti.setup()
+    assert len(kitti._train) == 7 * 3 * 2 and kitti.input_shape == (6, 16, 16)
+    poses = np.loadtxt(out / "kitti" / "poses" / "00.txt").reshape(-1, 3, 4)[:, :, :3]
+    expected = torch.from_numpy(poses[1:].transpose(0, 2, 1) @ poses[:-1]).float()
+    test = torch.cat([b["target"] for b in kitti.test_dataloader()])
+    assert angular_distance_deg(test, expected).max() < 1e-3
+
+    # The frames are views of a camera that only rotates: frame k+1 warped by the homography of
+    # the target rotation R_21 (x_2 ~ K R_21 x_1) matches frame k in the image centre.
+    f1, f2 = (cv2.imread(str(out / "kitti" / "sequences" / "00" / "image_2" / f"{k:06d}.png")).astype(float)
+              for k in (0, 1))
+    h, w = f1.shape[:2]
+    f = (w / 2) / np.tan(np.radians(25.0))
+    K = np.array([[f, 0, (w - 1) / 2], [0, f, (h - 1) / 2], [0, 0, 1]])
+    H = K @ expected[0].double().numpy() @ np.linalg.inv(K)
+    warped = cv2.warpPerspective(f2, H, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+    c = (slice(h // 4, 3 * h // 4), slice(w // 4, 3 * w // 4))
+    assert np.abs(warped[c] - f1[c]).mean() < 0.25 * np.abs(f2[c] - f1[c]).mean()
+
+    mav = build_datamodule("mav", root=str(out / "euroc"), image_size=16, cache_dir=str(tmp_path / "c"))
+    mav.setup()
+    assert mav.unmatched_frames == {"indoor_01": 3, "outdoor_01": 3, "transition_01": 3}
+    assert all(torch.isfinite(b["target"]).all() for b in mav.test_dataloader())

@@ -1,11 +1,15 @@
 """Evaluate a checkpoint, with OOD rejection: ``python eval.py ckpt_path=PATH [overrides]`` (see conf/eval.yaml)."""
 import sys
+from pathlib import Path
 
 import hydra
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig
 
+from rotlearn.config_check import UnknownKeyError, check_cli_overrides
 from rotlearn.evaluate import evaluate, training_run_config
+
+CONF = Path(__file__).resolve().parent / "conf"
 
 
 def choose_training_data(argv: list[str]) -> list[str]:
@@ -30,4 +34,8 @@ def main(cfg: DictConfig) -> None:
 
 if __name__ == "__main__":
     sys.argv = [sys.argv[0]] + choose_training_data(sys.argv[1:])
+    try:
+        check_cli_overrides(sys.argv[1:], CONF, "eval")
+    except UnknownKeyError as error:
+        sys.exit(f"Error in the command line: {error}")
     main()

@@ -3,6 +3,7 @@
 # with any data.* overrides given here on top.
 defaults:
   - _self_
+  - model: null            # the network comes from the checkpoint; before data, whose image configs set it
   - data: synthetic
   - ood: dt
   - paths: default

@@ -1,7 +1,9 @@
 """Write small demo datasets in the KITTI odometry and EuRoC (MAV) layouts from real photographs.
 
-Each sequence is a pinhole camera that only rotates, looking at one photograph (the sample
-photographs bundled in the scikit-image wheel, or the images in ``--images DIR``): the photograph is
+Each sequence is a pinhole camera that only rotates, looking at a mosaic of photographs (the sample
+photographs bundled in the scikit-image wheel, or the images in ``--images DIR``), tiled in a random
+order per sequence so that every sequence sees every photograph in other arrangements (training and
+test sequences share the textures, as KITTI's sequences share a city): the mosaic is
 the view of a reference camera ``K_src`` with the world's orientation, and frame ``k`` with
 orientation ``R_wk`` (camera-to-world) is the homography ``x_src ~ K_src R_wk K^-1 x_k`` of that view
 (cv2.warpPerspective). The relative
@@ -72,6 +74,15 @@ def load_images(folder: str | None) -> list[np.ndarray]:
     return images
 
 
+def mosaic(images: list[np.ndarray], rng: np.random.Generator, cols: int = 4, rows: int = 3,
+           tile: tuple[int, int] = (320, 240)) -> np.ndarray:
+    """``rows x cols`` tiles (each ``tile`` = (width, height)) of the images in a random order."""
+    order = [int(i) for i in rng.permutation(len(images))]
+    order = (order * (-(-rows * cols // len(order))))[:rows * cols]
+    tiles = [cv2.resize(images[i], tile, interpolation=cv2.INTER_AREA) for i in order]
+    return np.concatenate([np.concatenate(tiles[r * cols:(r + 1) * cols], 1) for r in range(rows)], 0)
+
+
 def axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     R = np.zeros((*np.shape(angle), 3, 3))
@@ -132,7 +143,7 @@ def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
     (out / "poses").mkdir(parents=True, exist_ok=True)
     for s, seq in enumerate(KITTI_SEQUENCES):
         R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        frames = render(images[s % len(images)], R_w, width, height)
+        frames = render(mosaic(images, rng), R_w, width, height)
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
             (seq_dir / cam).mkdir(parents=True, exist_ok=True)
@@ -205,7 +216,7 @@ def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
     t0 = 1403636579763555584
     for s, seq in enumerate(EUROC_SEQUENCES):
         R_wc = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        src = cv2.cvtColor(images[(s + 3) % len(images)], cv2.COLOR_RGB2GRAY)
+        src = cv2.cvtColor(mosaic(images, rng), cv2.COLOR_RGB2GRAY)
         frames = render(src, R_wc, width, height, view_hfov_deg=60.0)
         cam = out / seq / "mav0" / "cam0"
         (cam / "data").mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,8 @@ Sections (all by default; name some to run only those):
            (Lightning, the default callbacks and logger), synthetic Wahba (5 x 100 rotations x 100
            matches) and ShapeNet airplanes (a part of the 200-batch epoch, extrapolated); each run in
            a fresh process (peak RSS), configurations interleaved over repeats; and a breakdown of
-           one synthetic training step (data, network, loss, backward, optimiser).
+           one synthetic training step (data, network, loss, backward, optimiser). ShapeNet is read
+           from ../shared/data/shapenet_airplane or $ROTLEARN_SHAPENET (skipped if absent).
 --data     KITTI-layout pairs/s decoding images and from the frame cache (demo data made by
            ``scripts/make_demo_data.py`` in a temporary folder, ``rotlearn.data.kitti.measure_loading``).
 
@@ -45,7 +46,7 @@ from pathlib import Path
 import torch
 
 REPO = Path(__file__).resolve().parents[1]
-SHAPENET_ROOT = REPO.parent / "shared" / "data" / "shapenet_airplane"
+SHAPENET_ROOT = Path(os.environ.get("ROTLEARN_SHAPENET", REPO.parent / "shared" / "data" / "shapenet_airplane"))
 AUTHORS_EPOCH_S = (0.7, 0.9)  # the authors' code, synthetic Wahba epoch on 2 cores (NOTES.md 4.1)
 
 # (label, Hydra overrides) of the training runs
@@ -107,7 +108,8 @@ def median(xs) -> float:
 def run_child(args: list[str], threads: int) -> dict:
     """Run this script with ``args`` in a fresh process; it prints one JSON line last."""
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), PYTHONPATH=str(REPO))
-    proc = subprocess.run([sys.executable, __file__, *args], capture_output=True, text=True, env=env, cwd=REPO)
+    proc = subprocess.run([sys.executable, __file__, "--threads", str(threads), *args], capture_output=True, text=True,
+                          env=env, cwd=REPO)
     if proc.returncode != 0:
         raise RuntimeError(f"bench child {args} failed:\n{proc.stderr[-3000:]}")
     return json.loads(proc.stdout.strip().splitlines()[-1])

@@ -1,11 +1,13 @@
 # @package _global_
 # A quick CPU run of the Fig. 8 protocol on the demo data of scripts/make_demo_data.py (EuRoC layout):
 # train on the first 500 frames of outdoor_01; test on the rest of outdoor_01, + indoor_01,
-# + transition_01. 64 x 64 crops, the narrow CNN of experiment=kitti_demo.
+# + transition_01. 64 x 64 crops, the narrow CNN of experiment=kitti_demo. ood=dt (dispersion
+# thresholding) so that metrics.json reports every named test split.
 #   python scripts/make_demo_data.py --out demo_data
 #   python train.py experiment=mav_demo              (data.root=... for another folder)
 defaults:
   - override /data: mav
+  - override /ood: dt
   - override /logger: csv
 
 task_name: mav_demo

@@ -126,6 +126,15 @@ def predict(module: RotationModule, loader: Iterable, methods: list[OODMethod], 
     return {k: torch.cat(v) for k, v in chunks.items()}
 
 
+def split_error_metrics(module: RotationModule, datamodule, skip: tuple[str, ...] = ("test",)) -> dict[str, float]:
+    """``<split>/err_*_deg`` of every named test split of a set-up ``datamodule`` other than ``skip``."""
+    metrics: dict[str, float] = {}
+    for split, loader in datamodule.test_dataloaders().items():
+        if split not in skip:
+            metrics.update(error_summary(predict(module, loader, [], calibration=False)["err_deg"], split))
+    return metrics
+
+
 def ood_metric_key(split: str, method: str, q: float, primary: bool, metric: str) -> str:
     """``<split>/<method>/<metric>`` for the headline quantile, ``<split>/<method>@q<q>/<metric>`` otherwise."""
     return f"{split}/{method}/{metric}" if primary else f"{split}/{method}@q{q:g}/{metric}"

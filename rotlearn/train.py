@@ -160,7 +160,14 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         if trainer.is_global_zero and "err_deg" in module.test_outputs:
             np.savetxt(out_dir / "test_errors_deg.csv", module.test_outputs["err_deg"].numpy(), fmt="%.6f",
                        header="err_deg", comments="")
-    if cfg.get("ood") and cfg.ood.name != "none" and trainer.is_global_zero:
+    with_ood = bool(cfg.get("ood")) and cfg.ood.name != "none"
+    if cfg.get("test") and not with_ood and trainer.is_global_zero:
+        from rotlearn.evaluate import split_error_metrics
+
+        # trainer.test reports the first test split as test/...; the others (MAV's named splits, the
+        # corrupted test set) are reported under their names, as eval.py does.
+        metrics.update(split_error_metrics(module, datamodule))
+    if with_ood and trainer.is_global_zero:
         from rotlearn.evaluate import evaluate_model
 
         # Fit the OOD thresholds on the training data as eval.py sees it, whatever the number of

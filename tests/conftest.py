@@ -1,6 +1,7 @@
 """Shared fixtures: configs composed with Hydra's compose API and shrunk for fast CPU runs."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,19 @@ from omegaconf import DictConfig, open_dict
 
 REPO = Path(__file__).resolve().parents[1]
 CONF = REPO / "conf"
-SHAPENET = REPO.parent / "shared" / "data" / "shapenet_airplane"
+
+
+def find_shapenet() -> Path:
+    """The real ShapeNet airplane benchmark: $ROTLEARN_SHAPENET, else ``shared/data/shapenet_airplane``
+    beside the checkout or above it, else the development machine's ``/work/shared``."""
+    if os.environ.get("ROTLEARN_SHAPENET"):
+        return Path(os.environ["ROTLEARN_SHAPENET"])
+    candidates = [p / "shared" / "data" / "shapenet_airplane" for p in REPO.parents]
+    candidates.append(Path("/work/shared/data/shapenet_airplane"))
+    return next((c for c in candidates if (c / "points").is_dir()), candidates[0])
+
+
+SHAPENET = find_shapenet()
 
 
 def compose_config(overrides: list[str] | None = None, config_name: str = "train") -> DictConfig:

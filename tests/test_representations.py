@@ -74,13 +74,11 @@ def test_invalid_options_name_the_key():
         build_representation("euler", convention="xyw")
 
 
-@pytest.mark.parametrize("loss", LOSSES.names())
-@pytest.mark.parametrize("name", ALL)
+@pytest.mark.parametrize("loss, name", [(loss, name) for loss in LOSSES.names() for name in ALL
+                                         if not build_loss(loss).needs_belief or build_representation(name).has_belief])
 def test_losses_are_per_sample_zero_at_target_and_finite(loss, name):
     rep = build_representation(name)
     fn = build_loss(loss)
-    if fn.needs_belief and not rep.has_belief:
-        pytest.skip("loss needs a belief")
     R = so3.random_rotmat(8, generator=GEN(4), dtype=torch.float64)
     x = rep.from_rotmat(R).clone().requires_grad_()
     value = fn(RotationPrediction(rep, x), R)
@@ -89,3 +87,11 @@ def test_losses_are_per_sample_zero_at_target_and_finite(loss, name):
         assert torch.allclose(value, torch.zeros(8, dtype=torch.float64), atol=1e-9)
     (g,) = torch.autograd.grad(value.sum(), x)
     assert torch.isfinite(g).all()
+
+
+@pytest.mark.parametrize("name", [n for n in ALL if not build_representation(n).has_belief])
+def test_belief_loss_with_a_point_representation_is_refused(name):
+    from rotlearn.module import RotationModule
+
+    with pytest.raises(ValueError, match="bingham"):
+        RotationModule(rep=name, loss="bingham")

@@ -6,7 +6,7 @@ from typing import Any, Sequence
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, IterableDataset
 
 from rotlearn.registry import Registry
 
@@ -67,6 +67,38 @@ def stream_generator(*keys: int) -> torch.Generator:
     """
     state = np.random.SeedSequence([int(k) for k in keys]).generate_state(2, dtype=np.uint32)
     return torch.Generator().manual_seed(int(state[0]) << 32 | int(state[1]))
+
+
+class EpochStream(IterableDataset):
+    """Base of training streams drawn afresh every epoch from ``(module.seed, stream, epoch, rank)``.
+
+    Subclasses implement ``__iter__`` and draw from :meth:`epoch_generator`; one epoch has
+    ``module.batches_per_epoch`` batches. Without a trainer, the epoch is the number of epochs
+    started so far and the rank 0.
+    """
+
+    def __init__(self, module: Any, stream: int):
+        self.module = module
+        self.stream = stream
+        self._epochs_started = 0
+
+    def __len__(self) -> int:
+        return self.module.batches_per_epoch
+
+    def epoch_generator(self) -> torch.Generator:
+        """The generator of the epoch being started (call once per ``__iter__``)."""
+        trainer = self.module.trainer
+        epoch = trainer.current_epoch if trainer is not None else self._epochs_started
+        rank = trainer.global_rank if trainer is not None else 0
+        self._epochs_started += 1
+        return stream_generator(self.module.seed, self.stream, epoch, rank)
+
+
+def check_non_negative_int(key: str, value: Any) -> int:
+    """``value`` as an int >= 0, or ``ValueError`` naming the config key ``key``."""
+    if isinstance(value, bool) or int(value) < 0:
+        raise ValueError(f"{key} must be >= 0, got {value!r}")
+    return int(value)
 
 
 def check_positive_int(key: str, value: Any) -> int:

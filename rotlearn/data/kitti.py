@@ -42,7 +42,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from rotlearn.data.base import DATAMODULES, check_choice, check_positive_int, check_range, stream_generator
+from rotlearn.data.base import DATAMODULES, check_choice, check_non_negative_int, check_positive_int, check_range, stream_generator
 from rotlearn.data.images import (
     IMAGE_SUFFIXES,
     DataFormatError,
@@ -206,9 +206,7 @@ class KittiDataModule(ImagePairDataModule):
         self.reverse_pairs = bool(reverse_pairs)
         self.batch_size = check_positive_int("data.batch_size", batch_size)
         self.eval_batch_size = check_positive_int("data.eval_batch_size", eval_batch_size)
-        if isinstance(num_workers, bool) or int(num_workers) < 0:
-            raise ValueError(f"data.num_workers must be >= 0, got {num_workers!r}")
-        self.num_workers = int(num_workers)
+        self.num_workers = check_non_negative_int("data.num_workers", num_workers)
         self.cache = bool(cache)
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir else default_cache_dir(self.root)
         self.corrupt_fraction = check_range("data.corrupt_fraction", corrupt_fraction, 0.0, 1.0)

@@ -39,9 +39,9 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset, IterableDataset
+from torch.utils.data import DataLoader, Dataset
 
-from rotlearn.data.base import DATAMODULES, RotationDataModule, check_positive_int, check_range, stream_generator
+from rotlearn.data.base import DATAMODULES, EpochStream, RotationDataModule, check_positive_int, check_range, stream_generator
 from rotlearn.data.images import DataFormatError, default_cache_dir
 from rotlearn.so3 import rotvec_to_rotmat
 
@@ -219,21 +219,12 @@ def rotated_pairs(cloud: torch.Tensor, R: torch.Tensor) -> torch.Tensor:
     return torch.cat([p, p @ R.mT], -1)
 
 
-class _TrainEpoch(IterableDataset):
-    def __init__(self, module: "ShapeNetDataModule"):
-        self.module = module
-        self._epochs_started = 0
-
-    def __len__(self) -> int:
-        return self.module.batches_per_epoch
+class _TrainEpoch(EpochStream):
+    """One epoch of training batches: a random cloud per batch, rotated ``rotations_per_batch`` times."""
 
     def __iter__(self):
         m = self.module
-        trainer = m.trainer
-        epoch = trainer.current_epoch if trainer is not None else self._epochs_started
-        rank = trainer.global_rank if trainer is not None else 0
-        self._epochs_started += 1
-        g = stream_generator(m.seed, TRAIN_STREAM, epoch, rank)
+        g = self.epoch_generator()
         nb, nr = m.batches_per_epoch, m.rotations_per_batch
         clouds = torch.randint(len(m.train_clouds), (nb,), generator=g)
         R = rotvec_to_rotmat(torch.randn(nb, nr, 3, generator=g))
@@ -346,7 +337,7 @@ class ShapeNetDataModule(RotationDataModule):
 
     def train_dataloader(self) -> DataLoader:
         self.setup()
-        return DataLoader(_TrainEpoch(self), batch_size=None)
+        return DataLoader(_TrainEpoch(self, TRAIN_STREAM), batch_size=None)
 
     def val_dataloader(self) -> DataLoader:
         self.setup()

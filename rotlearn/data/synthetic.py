@@ -9,10 +9,11 @@ from __future__ import annotations
 import math
 
 import torch
-from torch.utils.data import DataLoader, IterableDataset
+from torch.utils.data import DataLoader
 
 from rotlearn.data.base import (
     DATAMODULES,
+    EpochStream,
     RotationDataModule,
     TensorDictDataset,
     check_positive_int,
@@ -43,26 +44,15 @@ def make_wahba_problems(n_rotations: int, n_matches: int, phi_max_deg: float, si
     return {"input": torch.cat([u, v], -1), "target": R, "sigma": sig}
 
 
-class _EpochStream(IterableDataset):
+class _EpochStream(EpochStream):
     """Yields the pre-batched training problems of one epoch, drawn afresh for every epoch.
 
     The draw depends only on (seed, epoch, rank), so a resumed or repeated run sees the same data.
     """
 
-    def __init__(self, module: "WahbaDataModule"):
-        self.module = module
-        self._epochs_started = 0
-
-    def __len__(self) -> int:
-        return self.module.batches_per_epoch
-
     def __iter__(self):
         m = self.module
-        trainer = m.trainer
-        epoch = trainer.current_epoch if trainer is not None else self._epochs_started
-        rank = trainer.global_rank if trainer is not None else 0
-        self._epochs_started += 1
-        g = stream_generator(m.seed, TRAIN_STREAM, epoch, rank)
+        g = self.epoch_generator()
         n = m.rotations_per_batch
         data = make_wahba_problems(n * m.batches_per_epoch, m.matches_per_rotation, m.phi_max, m.sigma, g)
         for b in range(m.batches_per_epoch):
@@ -144,10 +134,10 @@ class WahbaDataModule(RotationDataModule):
 
     def ood_fit_dataloader(self) -> DataLoader:
         """The first epoch's training problems (the training distribution), drawn without a trainer."""
-        return DataLoader(_EpochStream(self), batch_size=None)
+        return DataLoader(_EpochStream(self, TRAIN_STREAM), batch_size=None)
 
     def train_dataloader(self) -> DataLoader:
-        return DataLoader(_EpochStream(self), batch_size=None)
+        return DataLoader(_EpochStream(self, TRAIN_STREAM), batch_size=None)
 
     def val_dataloader(self) -> DataLoader:
         return DataLoader(self._val, batch_size=self.eval_batch_size, shuffle=False)

@@ -36,31 +36,30 @@ class OODMethod:
         raise NotImplementedError
 
 
-@OOD_METHODS.register("dt")
-class DispersionThresholding(OODMethod):
-    """Dispersion thresholding (the paper): the score is ``tr(Lambda) = 3 l1 - l2 - l3 - l4`` of A."""
-
-    label = "DT"
+class BeliefScore(OODMethod):
+    """Base of methods that score the Bingham belief of A; they need a model of rep=A."""
 
     def check_compatible(self, module, datamodule) -> None:
         if not module.rep.has_belief:
-            raise ValueError(f"ood=dt needs a model of rep=A (it thresholds the dispersion of A); "
+            raise ValueError(f"ood={self.name} needs a model of rep=A (it scores the Bingham belief of A); "
                              f"the checkpoint is rep={module.rep.name!r}")
+
+
+@OOD_METHODS.register("dt")
+class DispersionThresholding(BeliefScore):
+    """Dispersion thresholding (the paper): the score is ``tr(Lambda) = 3 l1 - l2 - l3 - l4`` of A."""
+
+    label = "DT"
 
     def score(self, module, batch, params):
         return module.rep.dispersion(params)
 
 
 @OOD_METHODS.register("entropy")
-class BeliefEntropy(OODMethod):
+class BeliefEntropy(BeliefScore):
     """The differential entropy of the Bingham belief of A (higher = more spread = less trusted)."""
 
     label = "entropy"
-
-    def check_compatible(self, module, datamodule) -> None:
-        if not module.rep.has_belief:
-            raise ValueError(f"ood=entropy needs a model of rep=A (a Bingham belief); the checkpoint is "
-                             f"rep={module.rep.name!r}")
 
     def score(self, module, batch, params):
         return module.rep.entropy(params)

@@ -29,7 +29,7 @@ from rotlearn.so3 import (
 )
 from rotlearn.so3.bingham_normalizer import bingham_entropy, bingham_nll, bingham_sample
 from rotlearn.so3.procrustes import special_procrustes_qcqp
-from rotlearn.so3.qcqp import DEFAULT_GAP_EPS_REL, symmat_min_eigvec
+from rotlearn.so3.qcqp import DEFAULT_GAP_EPS_REL, theta_to_unitquat
 
 REPRESENTATIONS: Registry["Representation"] = Registry("representation")
 
@@ -181,7 +181,8 @@ class SymmetricMatrix(Representation):
         return theta_to_symmat(x)
 
     def to_unitquat(self, x: torch.Tensor) -> torch.Tensor:
-        return symmat_min_eigvec(self.to_symmat(x), self.gap_eps_rel, solver=self.solver)
+        self._check(x)
+        return theta_to_unitquat(x, self.gap_eps_rel, solver=self.solver)
 
     def to_rotmat(self, x: torch.Tensor) -> torch.Tensor:
         return unitquat_to_rotmat(self.to_unitquat(x))

@@ -4,12 +4,13 @@
 Sections (all by default; name some to run only those):
 
 --layers   forward and forward + backward time of the rotation layers quat, 6D, svd9, A (eigh),
-           A (fast) and roma's A at B in {1e2, 1e3, 1e4, 1e5}, float32, as ratios to 6D, side by
+           A (fast) on its two backends (the fused C kernel and pure torch) and roma's A at B in
+           {1e2, 1e3, 1e4, 1e5}, float32, as ratios to 6D, side by
            side in one process (each repeat times every layer once, in turn; medians over repeats);
            the fast solver's fallback counts; peak memory of each layer's forward + backward at the
            largest B (each in a fresh process).
---verify   the fast solver against float64 eigh on 1e6 adversarial matrices (quaternion error,
-           gradient error, fallbacks; ``rotlearn.so3.fast_eig_check``).
+--verify   the fast solver (both backends) against float64 eigh on 1e6 adversarial matrices
+           (quaternion error, gradient error, fallbacks; ``rotlearn.so3.fast_eig_check``).
 --train    seconds per training epoch for each representation, through ``rotlearn.train.train``
            (Lightning, the default callbacks and logger), synthetic Wahba (5 x 100 rotations x 100
            matches) and ShapeNet airplanes (a part of the 200-batch epoch, extrapolated); each run in
@@ -119,19 +120,23 @@ def run_child(args: list[str], threads: int) -> dict:
 # layers
 # ------------------------------------------------------------------------------------------------
 
-def make_layers() -> dict:
-    """name -> (n_params, f: (B, n_params) -> (B, 3, 3))."""
+def make_layers(device: str = "cpu") -> dict:
+    """name -> (n_params, f: (B, n_params) -> (B, 3, 3)); the C kernel's layer where it runs (CPU)."""
     from rotlearn.representations import build_representation
+    from rotlearn.so3 import fast_eig
     from rotlearn.so3 import sixd_to_rotmat, special_procrustes, unitquat_to_rotmat
-    from rotlearn.so3.qcqp import theta_to_unitquat
+    from rotlearn.so3.fast_eig import symmat_min_eig_fast, theta_min_eig_fast
+    from rotlearn.so3.qcqp import theta_to_symmat, theta_to_unitquat
 
     layers = {
         "quat": (4, build_representation("quat").to_rotmat),
         "6D": (6, sixd_to_rotmat),
         "svd9": (9, lambda x: special_procrustes(x.unflatten(-1, (3, 3)))),
         "A (eigh)": (10, lambda x: unitquat_to_rotmat(theta_to_unitquat(x, solver="eigh"))),
-        "A (fast)": (10, lambda x: unitquat_to_rotmat(theta_to_unitquat(x, solver="fast"))),
+        "A (fast, torch)": (10, lambda x: unitquat_to_rotmat(symmat_min_eig_fast(theta_to_symmat(x), backend="torch")[0])),
     }
+    if fast_eig.resolve_backend("auto", torch.device(device)) == "c":
+        layers["A (fast, C)"] = (10, lambda x: unitquat_to_rotmat(theta_min_eig_fast(x, backend="c")[0]))
     try:
         import roma
 
@@ -156,7 +161,7 @@ def time_layers(batch_sizes, repeats: int, warmup: int, device: str, clock=time.
 
     sync = torch.cuda.synchronize if device == "cuda" else (lambda: None)
     gen = torch.Generator().manual_seed(seed)
-    layers = make_layers()
+    layers = make_layers(device)
     times, fallbacks = {}, {}
     for B in batch_sizes:
         inputs = {name: _layer_inputs(n, B, device, gen) for name, (n, _) in layers.items()}
@@ -211,20 +216,22 @@ def layer_section(args) -> tuple[list[str], dict]:
              f"float32, device {args.device}, {torch.get_num_threads()} threads, median of {args.repeats} repeats "
              f"(after {args.warmup} warm-up), ms of {'process CPU' if args.clock == 'cpu' else 'wall-clock'} time. fwd: forward under no_grad; f+b: forward + backward of "
              "(R * G).sum() to a rotation matrix R; ratios are to 6D at the same B. "
-             f"A (fast) takes the exact eigh route below B = {SMALL_BATCH} on CPU.", "",
+             "A (fast, C): the fused CPU kernel, the default on CPU (`rotlearn/so3/csrc/min_eig4.c`); A (fast, torch): "
+             f"the tensor-op version (the GPU path), which takes the exact eigh route below B = {SMALL_BATCH} on CPU.", "",
              "| B | layer | fwd ms | f+b ms | fwd / 6D | f+b / 6D |", "|---:|:---|---:|---:|---:|---:|"]
     for B in args.batch_sizes:
         ref_f, ref_b = res["times"][f"{B}|6D"]
         for name in res["layers"]:
             tf, tb = res["times"][f"{B}|{name}"]
             lines.append(f"| {B} | {name} | {tf:.3f} | {tb:.3f} | {tf / ref_f:.2f} | {tb / ref_b:.2f} |")
-    lines += ["", "A (fast) over A (eigh), forward + backward: "
-              + ", ".join(f"B = {B}: {res['times'][f'{B}|A (fast)'][1] / res['times'][f'{B}|A (eigh)'][1]:.2f}x"
-                          for B in args.batch_sizes), ""]
-    lines.append("Fallbacks of A (fast) during the timing runs (random Gaussian inputs): "
+    for name in (n for n in res["layers"] if n.startswith("A (fast")):
+        lines += ["", f"{name} over A (eigh), forward + backward: "
+                  + ", ".join(f"B = {B}: {res['times'][f'{B}|{name}'][1] / res['times'][f'{B}|A (eigh)'][1]:.2f}x"
+                              for B in args.batch_sizes)]
+    lines += ["", "Fallbacks of both A (fast) layers together during the timing runs (random Gaussian inputs): "
                  + "; ".join(f"B = {B}: {f['fallbacks']} of {f['samples']}"
-                             + (" (small-batch eigh route)" if f["small_batch_calls"] else "")
-                             for B, f in res["fallbacks"].items()))
+                             + (" (torch: small-batch eigh route)" if f["small_batch_calls"] else "")
+                             for B, f in res["fallbacks"].items())]
     if mem:
         lines += ["", f"Peak memory (RSS increase, MB) of one forward + backward at B = {max(args.batch_sizes)}: "
                   + ", ".join(f"{k} {v:.0f}" for k, v in mem.items())]
@@ -239,24 +246,28 @@ def layer_section(args) -> tuple[list[str], dict]:
 def verify_section(args) -> tuple[list[str], dict]:
     from rotlearn.so3.fast_eig_check import verify_fast_eig
 
+    from rotlearn.so3.fast_eig import resolve_backend
+
+    backends = ["torch"] + (["c"] if resolve_backend("auto", torch.device("cpu")) == "c" else [])
     t0 = time.perf_counter()
-    rep = verify_fast_eig(args.verify_n)
+    reports = {b: verify_fast_eig(args.verify_n, backend=b) for b in backends}
     secs = time.perf_counter() - t0
+    rep = reports[backends[-1]]
     lines = ["## Fast solver accuracy", "",
              f"{rep['n']:,} adversarial matrices (`rotlearn.so3.fast_eig_check.adversarial_symmats`: random, scaled "
              "1e-8..1e8, shifted, nearly and exactly degenerate, near 180 degrees), fast path forced at every batch "
              "size, against float64 `eigh`. Error: angle (rad) between q and the eigenspace of l1; gradient: relative "
              "error against the eigh path's analytic gradient where q is well conditioned (relative gap > 1e-2, "
-             f"q_w > 1e-3). {secs:.0f} s.", "",
-             "| input | max error (rad) | target | over target | fallbacks | max grad rel. err | median grad rel. err | non-finite |",
-             "|:---|---:|---:|---:|---:|---:|---:|---:|"]
-    for dt in ("float64", "float32"):
-        r = rep[dt]
-        lines.append(f"| {dt} | {r['max_err_rad']:.2e} | {r['target_rad']:.0e} | {r['over_target']} | "
-                     f"{r['fallbacks']} ({100 * r['fallbacks'] / rep['n']:.1f} %) | {r['max_grad_rel']:.2e} | "
-                     f"{r['median_grad_rel']:.2e} | {r['nonfinite']} |")
-    rep["seconds"] = secs
-    return lines, rep
+             f"q_w > 1e-3). The C kernel computes in float64 whatever the input dtype. {secs:.0f} s for both backends.", "",
+             "| backend | input | max error (rad) | target | over target | fallbacks | max grad rel. err | median grad rel. err | non-finite |",
+             "|:---|:---|---:|---:|---:|---:|---:|---:|---:|"]
+    for b, rep in reports.items():
+        for dt in ("float64", "float32"):
+            r = rep[dt]
+            lines.append(f"| {b} | {dt} | {r['max_err_rad']:.2e} | {r['target_rad']:.0e} | {r['over_target']} | "
+                         f"{r['fallbacks']} ({100 * r['fallbacks'] / rep['n']:.1f} %) | {r['max_grad_rel']:.2e} | "
+                         f"{r['median_grad_rel']:.2e} | {r['nonfinite']} |")
+    return lines, {"backends": reports, "seconds": secs}
 
 
 # ------------------------------------------------------------------------------------------------

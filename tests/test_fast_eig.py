@@ -1,13 +1,26 @@
-"""The fast min-eigenvector solver (rotlearn.so3.fast_eig) against float64 eigh."""
+"""The fast min-eigenvector solver (rotlearn.so3.fast_eig) against float64 eigh.
+
+Every test runs on both backends of the fast path: the fused C kernel and the pure-torch version.
+"""
 from __future__ import annotations
 
 import pytest
 import torch
 
-from rotlearn.so3.fast_eig import fallback_stats, last_fallback_count, symmat_min_eig_fast
+from rotlearn.so3 import fast_eig_cpu
+from rotlearn.so3.fast_eig import BACKEND_ENV, fallback_stats, last_fallback_count, symmat_min_eig_fast, theta_min_eig_fast
 from rotlearn.so3.fast_eig_check import _from_eig, _random_orthogonal, eigh_reference_grad, verify_fast_eig
 from rotlearn.so3.fast_eig_check import adversarial_symmats as adversarial_batch
-from rotlearn.so3.qcqp import _MinEigvecEigh, symmat_min_eigvec, theta_to_symmat, theta_to_unitquat
+from rotlearn.so3.qcqp import _MinEigvecEigh, symmat_min_eigvec, symmat_to_theta, theta_to_symmat, theta_to_unitquat
+
+
+@pytest.fixture(autouse=True, params=["c", "torch"])
+def backend(request, monkeypatch):
+    """The fast-path backend every test of this module runs on (through ``$ROTLEARN_FAST_EIG_BACKEND``)."""
+    if request.param == "c" and not fast_eig_cpu.available():
+        pytest.skip(f"C kernel not available: {fast_eig_cpu.unavailable_reason()}")
+    monkeypatch.setenv(BACKEND_ENV, request.param)
+    return request.param
 
 
 def check_against_eigh(A: torch.Tensor, q: torch.Tensor, l1: torch.Tensor, tol: float):
@@ -174,12 +187,13 @@ def test_gradcheck_float64():
     assert torch.autograd.gradcheck(lambda th: theta_to_unitquat(th, solver="fast"), (theta,), eps=1e-6, atol=1e-6)
 
 
-def test_small_batches_take_eigh_and_match():
+def test_small_batches_match(backend):
+    """torch backend: below SMALL_BATCH on CPU the exact eigh route is taken; the C kernel runs at any size."""
     gen = torch.Generator().manual_seed(8)
     theta = torch.randn(100, 10, dtype=torch.float64, generator=gen, requires_grad=True)
     before = fallback_stats()["small_batch_calls"]
-    q = theta_to_unitquat(theta)  # solver="fast" by default; B = 100 < SMALL_BATCH on CPU
-    assert fallback_stats()["small_batch_calls"] == before + 1
+    q = theta_to_unitquat(theta)  # solver="fast" by default; B = 100 < SMALL_BATCH
+    assert fallback_stats()["small_batch_calls"] == before + (backend == "torch")
     q_fast, _ = symmat_min_eig_fast(theta_to_symmat(theta), min_batch=0)
     assert (q - q_fast).abs().max() < 1e-8
     q.sum().backward()
@@ -235,14 +249,39 @@ def _assert_verified(report):
         assert 0 < r["fallbacks"] < 0.5 * report["n"], r  # the mix is built to be ill-conditioned
 
 
-def test_verify_mixed_inputs_small():
+def test_verify_mixed_inputs_small(backend):
     """The check that ``scripts/bench.py --verify`` runs on 1e6 matrices, on 20k."""
-    _assert_verified(verify_fast_eig(20_000, chunk=20_000, seed=13))
+    _assert_verified(verify_fast_eig(20_000, chunk=20_000, seed=13, backend=backend))
 
 
 @pytest.mark.slow
-def test_one_million_mixed_inputs():
+def test_one_million_mixed_inputs(backend):
     """1e6 mixed adversarial matrices (``python -m pytest -m slow -s tests/test_fast_eig.py``)."""
-    report = verify_fast_eig(1_000_000)
-    print(f"\n1e6 mixed: {report}")
+    report = verify_fast_eig(1_000_000, backend=backend)
+    print(f"\n1e6 mixed, {backend} backend: {report}")
     _assert_verified(report)
+
+
+def test_theta_entry_point_matches_matrix_entry_point(backend):
+    """theta -> kernel directly (C) and theta -> A -> solver give the same q, l1 and dL/dtheta."""
+    gen = torch.Generator().manual_seed(14)
+    theta = torch.randn(5000, 10, dtype=torch.float64, generator=gen)
+    theta[:50] = symmat_to_theta(adversarial_batch(50, gen))  # with some fallbacks
+    gq = torch.randn(5000, 4, dtype=torch.float64, generator=gen)
+    gl = torch.randn(5000, dtype=torch.float64, generator=gen)
+    grads = []
+    for entry in ("theta", "matrix"):
+        th = theta.clone().requires_grad_()
+        q, l1 = theta_min_eig_fast(th) if entry == "theta" else symmat_min_eig_fast(theta_to_symmat(th), min_batch=0)
+        ((q * gq).sum() + (l1 * gl).sum()).backward()
+        grads.append((q.detach(), l1.detach(), th.grad))
+    for a, b in zip(*grads):
+        assert torch.allclose(a, b, rtol=1e-9, atol=1e-12)
+
+
+def test_theta_entry_point_rejects_nonfinite_with_its_index():
+    theta = torch.randn(2, 700, 10)
+    theta[1, 42, 3] = float("inf")
+    theta[1, 50, 0] = float("nan")
+    with pytest.raises(ValueError, match=r"2 matrices contain NaN/Inf \(first at batch index \(1, 42\)\)"):
+        theta_to_unitquat(theta)

@@ -51,19 +51,24 @@ Backward: the implicit-function gradient of ``rotlearn.so3.qcqp``:
 ``dL/dA = -sym((A - l1 I)^+ g q^T) + g_l1 q q^T``. With ``M' = Ah - rho I + q q^T`` (``q`` is the
 null vector of ``Ah - rho I``, so ``M'`` has the eigenvalues ``l_k - l1`` on the complement of ``q``)
 and ``Pg = g - q (q.g)``, the gap guard of ``implicit_grad_symmat`` (``1/gap -> gap / (gap^2 + eps^2)``,
-``eps = gap_eps_rel max|l_k| + 1e-30``) is exactly ``u = (M' + eps^2 M'^{-1})^{-1} Pg``, solved in
-closed form (adjugates and determinants of 4x4 matrices; ``l4`` for ``max|l_k|`` from the deflated
-cubic's largest root). For fallback samples the backward is ``implicit_grad_symmat`` on the float64
+``eps = gap_eps_rel ||A||_F + 1e-30``, with ``||A||_F = m sqrt(f^2 + 4 t^2)`` exactly) is exactly
+``u = (M' + eps^2 M'^{-1})^{-1} Pg``, solved in closed form (adjugates and determinants of 4x4
+matrices). For fallback samples the backward is ``implicit_grad_symmat`` on the float64
 ``eigh`` result.
 """
 from __future__ import annotations
 
-import math
+import os
 
 import torch
 
+from rotlearn.so3 import fast_eig_cpu
+
 __all__ = [
     "symmat_min_eig_fast",
+    "theta_min_eig_fast",
+    "resolve_backend",
+    "BACKENDS",
     "last_fallback_count",
     "fallback_stats",
     "reset_fallback_stats",
@@ -85,6 +90,17 @@ _ROUND_C0 = 8.0
 _LOWER_FLAT = (0, 4, 8, 12, 5, 9, 13, 10, 14, 15)
 _DIAG_ROWS = (0, 4, 7, 9)
 _FRO_WEIGHTS = (1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 1.0, 2.0, 1.0)
+
+# (i, j) of the 10 entries in that order, and for each of the 16 entries of a 4x4 matrix the entry
+# that fills it
+_PAIRS = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
+_FILL_FLAT = [next(k for k, (i, j) in enumerate(_PAIRS) if (i, j) in ((r, c), (c, r))) for r in range(4) for c in range(4)]
+_OFFDIAG = torch.tensor([float(i != j) for i, j in _PAIRS])
+
+#: Implementations of the fast path: ``c`` the fused CPU kernel (``fast_eig_cpu``), ``torch`` the
+#: tensor-op version below (any device), ``auto`` the kernel for CPU tensors where it builds, else torch.
+BACKENDS = ("auto", "c", "torch")
+BACKEND_ENV = "ROTLEARN_FAST_EIG_BACKEND"
 
 _STATS = {"calls": 0, "samples": 0, "fallbacks": 0, "small_batch_calls": 0, "last": 0}
 
@@ -212,16 +228,6 @@ def _laguerre(x, e3, e4, steps: int):
     return x
 
 
-def _largest_cubic_root(k1, k2, k3):
-    """Largest root of ``x^3 + k3 x^2 + k2 x + k1`` (all roots real), trigonometric formula."""
-    s = k3 * (1.0 / 3.0)
-    p = torch.addcmul(k2, k3, s, value=-1)  # depressed cubic y^3 + p y + q, x = y - s
-    q = torch.addcmul(k1, s, torch.addcmul(-k2, s, s, value=2.0))
-    r = (p * (-1.0 / 3.0)).clamp_min(0.0).sqrt()
-    c = (-q / (2.0 * r * r * r + torch.finfo(r.dtype).tiny)).clamp(-1.0, 1.0)
-    return 2.0 * r * torch.cos(torch.acos(c) * (1.0 / 3.0)) - s
-
-
 def _normalize4(v):
     inv = _dot(v, v).rsqrt()
     return tuple(vi * inv for vi in v)
@@ -316,7 +322,7 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     sign = torch.where(q[3] < 0, -1.0, 1.0).to(dtype)
     q = torch.stack(q) * sign
     l1 = (rho * f + t) * m
-    saved = {"S": T, "rho": rho, "inv_f": inv_f, "m": m, "tf": t * inv_f, "k": (k1, k2, k3)}
+    saved = {"S": T, "rho": rho, "inv_f": inv_f, "m": m, "tf": t * inv_f}
     return q, l1, ~ok, saved
 
 
@@ -333,10 +339,8 @@ def _fast_backward(q: torch.Tensor, saved: dict, gap_eps_rel: float, grad_q: tor
         # guarded pseudo-inverse: u = h(M) Pg with h(g) = g / (g^2 + eps^2) on the complement of q.
         # With M' = M + q q^T and X = M'^{-1}: h(M') = (M' + eps^2 X)^{-1}, and Pg has no q part.
         rho, tf, m, inv_f = saved["rho"], saved["tf"], saved["m"], saved["inv_f"]
-        # eps / (m f) = gap_eps_rel max(|l1|, |l4|) / (m f) + 1e-30 / (m f), l4 = rho + largest gap
-        lam4 = rho + _largest_cubic_root(*saved["k"])
-        lmax_hat = torch.maximum((rho + tf).abs(), (lam4 + tf).abs())
-        eps_hat = torch.addcmul(gap_eps_rel * lmax_hat, 1e-30 / m, inv_f)
+        # eps / (m f) = gap_eps_rel ||A / m||_F / f + 1e-30 / (m f), ||A / m||_F = sqrt(f^2 + 4 t^2)
+        eps_hat = torch.addcmul(gap_eps_rel * torch.addcmul(torch.ones_like(tf), tf, tf, value=4.0).sqrt(), 1e-30 / m, inv_f)
         Mp = _shift_deflate(S, rho, qs)
         s, c = _minors(Mp)
         k = eps_hat * eps_hat / _det(s, c)
@@ -433,16 +437,120 @@ class _MinEigFast(torch.autograd.Function):
         return G.to(dtype), None, None
 
 
-def symmat_min_eig_fast(A: torch.Tensor, gap_eps_rel: float = 1e-6,
-                        min_batch: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+def check_finite_symmat(A: torch.Tensor) -> None:
+    """Raise ``ValueError`` naming the first offending sample if ``A`` has a NaN or Inf entry."""
+    if A.numel() == 0 or bool(torch.isfinite(torch.stack(torch.aminmax(A))).all()):  # one pass; NaN propagates
+        return
+    bad = ~torch.isfinite(A).flatten(-2).all(-1)
+    if bad.any():
+        idx = tuple(int(i) for i in bad.nonzero()[0])
+        raise ValueError(f"A layer input is not finite: {int(bad.sum())} matrices contain NaN/Inf (first at batch index {idx})")
+
+
+class _NonFiniteInput(ValueError):
+    """Raised by the kernel path: ``count`` samples have a NaN/Inf entry, the first at flat index ``first``."""
+
+    def __init__(self, count: int, first: int):
+        super().__init__(count, first)
+        self.count, self.first = count, first
+
+
+class _MinEigFastC(torch.autograd.Function):
+    """(N, 4, 4) matrices (``is_matrix``) or (N, 10) entries -> q (N, 4), l1 (N,), through the C kernel.
+
+    The kernel computes in float64 whatever the input dtype; flagged samples are recomputed by float64
+    ``eigh`` (forward) and ``implicit_grad_symmat`` (backward), as on the torch path.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, gap_eps_rel: float, is_matrix: bool):
+        ctx.set_materialize_grads(False)
+        n = x.shape[0]
+        theta = x.reshape(n, 16)[:, list(_LOWER_FLAT)] if is_matrix else x
+        theta = theta.to(torch.float64).contiguous()
+        tol = FALLBACK_TOL.get(x.dtype, FALLBACK_TOL[torch.float32])
+        q, l1, flags = fast_eig_cpu.forward(theta, tol)
+        idx = flags.nonzero().squeeze(1)  # the one host sync
+        fb = None
+        if idx.numel():
+            nonfinite = flags[idx] == fast_eig_cpu.FLAG_NONFINITE
+            if bool(nonfinite.any()):
+                raise _NonFiniteInput(int(nonfinite.sum()), int(idx[nonfinite][0]))
+            qf, l1f, evals, evecs = _eigh_min(theta[idx][:, _FILL_FLAT].unflatten(-1, (4, 4)), torch.float64)
+            q[idx] = qf
+            l1[idx] = l1f
+            fb = (idx, evals, evecs, qf)
+        _STATS["calls"] += 1
+        _STATS["samples"] += n
+        _STATS["fallbacks"] += idx.numel()
+        _STATS["last"] = idx.numel()
+        ctx.save_for_backward(theta, q)
+        ctx.fb, ctx.gap_eps_rel, ctx.is_matrix, ctx.in_dtype = fb, gap_eps_rel, is_matrix, x.dtype
+        return q.to(x.dtype), l1.to(x.dtype)
+
+    @staticmethod
+    def backward(ctx, grad_q, grad_l1):
+        if grad_q is None and grad_l1 is None:
+            return None, None, None
+        theta, q = ctx.saved_tensors
+        gq = None if grad_q is None else grad_q.to(torch.float64).contiguous()
+        gl = None if grad_l1 is None else grad_l1.to(torch.float64).contiguous()
+        g = fast_eig_cpu.backward(theta, q, gq, gl, ctx.gap_eps_rel)  # dL/dtheta
+        if ctx.fb is not None:
+            idx, evals, evecs, qf = ctx.fb
+            Gf = _eigh_grad(evals, evecs, qf, None if gq is None else gq[idx], None if gl is None else gl[idx],
+                            ctx.gap_eps_rel).flatten(1)
+            g[idx] = Gf[:, list(_LOWER_FLAT)] * (1.0 + _OFFDIAG.to(g.dtype))  # theta_ij fills A_ij and A_ji
+        if ctx.is_matrix:  # the symmetric dL/dA: the diagonal entries, half of each off-diagonal one
+            g = (g / (1.0 + _OFFDIAG.to(g.dtype)))[:, _FILL_FLAT].unflatten(-1, (4, 4))
+        return g.to(ctx.in_dtype), None, None
+
+
+def resolve_backend(backend: str | None, device: torch.device) -> str:
+    """``c`` or ``torch`` for ``backend`` (``None``: ``$ROTLEARN_FAST_EIG_BACKEND``, default ``auto``).
+
+    ``auto`` is ``c`` for CPU tensors where the kernel builds, else ``torch``. Raises ``ValueError``
+    for an unknown name and ``RuntimeError`` if ``c`` is asked for off the CPU or cannot be built.
+    """
+    name = backend if backend is not None else os.environ.get(BACKEND_ENV, "auto")
+    if name not in BACKENDS:
+        source = "backend" if backend is not None else f"${BACKEND_ENV}"
+        raise ValueError(f"{source}={name!r} is not a fast-solver backend; allowed: {', '.join(BACKENDS)}")
+    if name == "torch":
+        return "torch"
+    if device.type != "cpu":
+        if name == "c":
+            raise RuntimeError(f"the fast solver's c backend runs on the CPU only, got a tensor on {device}")
+        return "torch"
+    if not fast_eig_cpu.available():
+        if name == "c":
+            raise RuntimeError(f"the fast solver's c backend is not available: {fast_eig_cpu.unavailable_reason()}")
+        return "torch"
+    return "c"
+
+
+def _apply_c(x: torch.Tensor, gap_eps_rel: float, is_matrix: bool, batch: torch.Size):
+    try:
+        return _MinEigFastC.apply(x, gap_eps_rel, is_matrix)
+    except _NonFiniteInput as err:
+        where = tuple(int(i) for i in torch.unravel_index(torch.tensor(err.first), batch)) if len(batch) else ()
+        raise ValueError(f"A layer input is not finite: {err.count} matrices contain NaN/Inf "
+                         f"(first at batch index {where})") from None
+
+
+def symmat_min_eig_fast(A: torch.Tensor, gap_eps_rel: float = 1e-6, min_batch: int | None = None,
+                        backend: str | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Smallest eigenpair of symmetric 4x4 matrices, fast path with exact fallback.
 
     Args:
         A: (..., 4, 4) symmetric (only the lower triangle is read), finite.
         gap_eps_rel: the backward's eigengap guard (as ``rotlearn.so3.qcqp.implicit_grad_symmat``).
-        min_batch: batches with fewer matrices than this take the exact ``eigh`` path (in A's
-            dtype) instead: there the fast path's fixed cost of a few hundred tensor ops exceeds
-            ``eigh``'s. Default ``SMALL_BATCH`` on CPU and 0 (always fast) on other devices.
+        min_batch: torch backend only: batches with fewer matrices than this take the exact ``eigh``
+            path (in A's dtype) instead: there the torch path's fixed cost of a few hundred tensor
+            ops exceeds ``eigh``'s. Default ``SMALL_BATCH`` on CPU and 0 (always fast) on other
+            devices. The C kernel is faster than ``eigh`` at every batch size and ignores it.
+        backend: ``auto`` (default, or ``$ROTLEARN_FAST_EIG_BACKEND``), ``c`` or ``torch``; see
+            ``resolve_backend``.
     Returns:
         q: (..., 4) unit min-eigenvector, xyzw, ``q_w >= 0``; l1: (...,) the smallest eigenvalue.
         Both differentiable (analytic backward). ``last_fallback_count()`` tells how many samples of
@@ -455,7 +563,28 @@ def symmat_min_eig_fast(A: torch.Tensor, gap_eps_rel: float = 1e-6,
     if A2.shape[0] == 0:
         _STATS["last"] = 0
         return A.new_zeros(*batch, 4), A.new_zeros(batch)
+    if resolve_backend(backend, A.device) == "c":
+        q, l1 = _apply_c(A2, gap_eps_rel, True, batch)
+        return q.reshape(*batch, 4), l1.reshape(batch)
     if min_batch is None:
         min_batch = SMALL_BATCH if A.device.type == "cpu" else 0
     q, l1 = _MinEigFast.apply(A2, gap_eps_rel, A2.shape[0] < min_batch)
     return q.reshape(*batch, 4), l1.reshape(batch)
+
+
+def theta_min_eig_fast(theta: torch.Tensor, gap_eps_rel: float = 1e-6, backend: str | None = None
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    """``symmat_min_eig_fast`` of ``A(theta)`` for (..., 10) entries (``rotlearn.so3.qcqp.THETA_INDEX``).
+
+    On the C backend the kernel reads theta directly (no 4x4 matrices are built) and the gradient
+    is with respect to theta; non-finite entries raise ``ValueError``. Returns q (..., 4), l1 (...,).
+    """
+    if theta.shape[-1] != 10:
+        raise ValueError(f"theta must have 10 entries in its last dimension, got shape {tuple(theta.shape)}")
+    batch = theta.shape[:-1]
+    if theta.numel() and resolve_backend(backend, theta.device) == "c":
+        q, l1 = _apply_c(theta.reshape(-1, 10), gap_eps_rel, False, batch)
+        return q.reshape(*batch, 4), l1.reshape(batch)
+    A = theta[..., _FILL_FLAT].unflatten(-1, (4, 4))
+    check_finite_symmat(A)
+    return symmat_min_eig_fast(A, gap_eps_rel, backend="torch")

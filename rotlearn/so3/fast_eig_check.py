@@ -99,14 +99,16 @@ def eigh_reference_grad(A: torch.Tensor, gq: torch.Tensor, gl: torch.Tensor, gap
     return g
 
 
-def verify_fast_eig(n: int = 1_000_000, chunk: int = 100_000, seed: int = 12, gap_eps_rel: float = 1e-6) -> dict:
+def verify_fast_eig(n: int = 1_000_000, chunk: int = 100_000, seed: int = 12, gap_eps_rel: float = 1e-6,
+                    backend: str | None = None) -> dict:
     """Fast path (forced, every batch size) vs float64 eigh on ``n`` adversarial matrices.
 
     For float64 and float32 inputs: max quaternion error (radians, ``eigh_errors``), the number of
     samples whose error exceeds the target (1e-5 float64, 1e-4 float32), the fallback count, and the
     max and median relative gradient error (Frobenius) against the eigh path's analytic gradient
     where q is well conditioned (relative eigengap > 1e-2, |q_w| > 1e-3, so that the sign and the
-    gradient are comparable). Returns ``{"float64": {...}, "float32": {...}, "n": n}``.
+    gradient are comparable). ``backend``: the fast path's (``symmat_min_eig_fast``; default: its
+    default). Returns ``{"float64": {...}, "float32": {...}, "n": n}``.
     """
     gen = torch.Generator().manual_seed(seed)
     targets = {torch.float64: 1e-5, torch.float32: 1e-4}
@@ -123,7 +125,7 @@ def verify_fast_eig(n: int = 1_000_000, chunk: int = 100_000, seed: int = 12, ga
         for dt, target in targets.items():
             r = out[str(dt).removeprefix("torch.")]
             Ad = A.to(dt).requires_grad_()
-            q, l1 = symmat_min_eig_fast(Ad, gap_eps_rel, min_batch=0)
+            q, l1 = symmat_min_eig_fast(Ad, gap_eps_rel, min_batch=0, backend=backend)
             r["fallbacks"] += last_fallback_count()
             (g,) = torch.autograd.grad((q * gq.to(dt)).sum() + (l1 * gl.to(dt)).sum(), Ad)
             r["nonfinite"] += int((~torch.isfinite(q).all(-1)).sum() + (~torch.isfinite(g).flatten(1).all(-1)).sum())

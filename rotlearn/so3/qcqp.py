@@ -8,7 +8,8 @@ Backward is the implicit-function gradient ``dq = -(A - l1 I)^+ dA q``, i.e.
 ``dL/dA = -sym((A - l1 I)^+ g q^T)`` with ``(A - l1 I)^+ = sum_{k>1} v_k v_k^T / (l_k - l1)``.
 
 Gap guard: the factor ``1 / (l_k - l1)`` is replaced by ``gap / (gap^2 + eps^2)`` with
-``eps = gap_eps_rel * max_k |l_k| + 1e-30``. It equals ``1/gap`` to relative error
+``eps = gap_eps_rel * ||A||_F + 1e-30`` (``||A||_F = sqrt(sum_k l_k^2)``, between ``max_k |l_k|`` and twice
+that, and exact to compute on every solver path). It equals ``1/gap`` to relative error
 ``(eps/gap)^2`` when the gap is large and is bounded by ``1 / (2 eps)`` as the gap goes to 0, so
 forward and backward stay finite when the two smallest eigenvalues (nearly) coincide. There the
 minimiser is not unique and any unit vector of the eigenspace is returned.
@@ -17,7 +18,7 @@ from __future__ import annotations
 
 import torch
 
-from rotlearn.so3.fast_eig import symmat_min_eig_fast
+from rotlearn.so3.fast_eig import check_finite_symmat, resolve_backend, symmat_min_eig_fast, theta_min_eig_fast
 
 #: Upper-triangle (row-major) index pairs of the 10 parameters of A.
 THETA_INDEX = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)]
@@ -49,16 +50,6 @@ def unitquat_to_symmat(q: torch.Tensor) -> torch.Tensor:
     return eye - q[..., :, None] * q[..., None, :]
 
 
-def check_finite_symmat(A: torch.Tensor) -> None:
-    """Raise ``ValueError`` naming the first offending sample if ``A`` has a NaN or Inf entry."""
-    if A.numel() == 0 or bool(torch.isfinite(torch.stack(torch.aminmax(A))).all()):  # one pass; NaN propagates
-        return
-    bad = ~torch.isfinite(A).flatten(-2).all(-1)
-    if bad.any():
-        idx = tuple(int(i) for i in bad.nonzero()[0])
-        raise ValueError(f"A layer input is not finite: {int(bad.sum())} matrices contain NaN/Inf (first at batch index {idx})")
-
-
 def implicit_grad_symmat(evals: torch.Tensor, evecs: torch.Tensor, q: torch.Tensor, grad_q: torch.Tensor,
                          gap_eps_rel: float) -> torch.Tensor:
     """Gradient w.r.t. A of a loss with gradient ``grad_q`` w.r.t. the min-eigenvector ``q``.
@@ -67,7 +58,7 @@ def implicit_grad_symmat(evals: torch.Tensor, evecs: torch.Tensor, q: torch.Tens
     eigenvector; grad_q (..., 4). Returns: (..., 4, 4) symmetric ``-sym((A - l1 I)^+ g q^T)``.
     """
     gaps = evals[..., 1:] - evals[..., :1]
-    eps = gap_eps_rel * evals.abs().amax(-1, keepdim=True) + 1e-30
+    eps = gap_eps_rel * evals.norm(dim=-1, keepdim=True) + 1e-30  # ||A||_F
     inv_gaps = gaps / (gaps * gaps + eps * eps).clamp_min(torch.finfo(gaps.dtype).tiny)
     others = evecs[..., :, 1:]
     coeffs = (others.mT @ grad_q[..., None]).squeeze(-1) * inv_gaps
@@ -117,5 +108,10 @@ def symmat_min_eigvec(A: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_REL,
 
 
 def theta_to_unitquat(theta: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_REL, solver: str = "fast") -> torch.Tensor:
-    """(..., 10) parameters of A -> (..., 4) unit quaternion, xyzw, ``q_w >= 0`` (the A layer)."""
+    """(..., 10) parameters of A -> (..., 4) unit quaternion, xyzw, ``q_w >= 0`` (the A layer).
+
+    With ``solver="fast"`` on the C kernel (CPU) theta goes to the kernel directly, without building A.
+    """
+    if solver == "fast" and resolve_backend(None, theta.device) == "c":
+        return theta_min_eig_fast(theta, gap_eps_rel)[0]
     return symmat_min_eigvec(theta_to_symmat(theta), gap_eps_rel, solver)

@@ -90,6 +90,8 @@ def test_exactly_degenerate_fall_back_and_are_counted():
         _from_eig(V[3:4], torch.tensor([[1.0, 1.0, 2.0, 3.0]], dtype=torch.float64))[0],
         _from_eig(V[4:5], torch.tensor([[-2.0, -2.0, -2.0, 5.0]], dtype=torch.float64))[0],
         _from_eig(V[5:6], torch.tensor([[0.0, 1e-13, 1.0, 2.0]], dtype=torch.float64))[0],
+        torch.diag(torch.tensor([1.0, 1.0, 1.0, 3.0], dtype=torch.float64)),  # exact triple: p' = p'' = 0 at l1
+        torch.diag(torch.tensor([-1.0, -1.0, 2.0, 2.0], dtype=torch.float64)),
     ])
     A = torch.cat([good, bad])
     before = fallback_stats()

@@ -84,6 +84,8 @@ SMALL_BATCH = 512
 _GAP_NEWTON_STEPS = 1
 # round-off level of the normalised matrix and of the computed residual: C0 eps
 _ROUND_C0 = 8.0
+# round-off margin of the gap bound's Newton steps: C eps
+_GAP_MARGIN_C = 64.0
 
 # Lower-triangle (what eigh reads) flat indices of the 10 entries, in the order
 # a00 a01 a02 a03 a11 a12 a13 a22 a23 a33 (a_ij = A[j, i] for i < j).
@@ -228,6 +230,12 @@ def _laguerre(x, e3, e4, steps: int):
     return x
 
 
+def _safe_step(num, den, margin):
+    """``max(num - margin, 0) / (den + margin)``, 0 where that denominator is not positive (NaN stays NaN)."""
+    den = den + margin
+    return torch.where(den > 0, (num - margin).clamp_min(0.0) / den, torch.zeros_like(den))
+
+
 def _normalize4(v):
     inv = _dot(v, v).rsqrt()
     return tuple(vi * inv for vi in v)
@@ -253,7 +261,7 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     """Fast path on ``T`` (10, N): lower-triangle entries of A. See the module docstring.
 
     Returns q (4, N) sign-fixed unit vectors, l1 (N,), fallback mask (N,) bool, and a dict of what
-    the backward needs (normalised entries, rho, 1/(m f), eps_hat).
+    the backward needs (normalised entries, rho, m, 1/f, the normalised gap guard eps_hat).
     """
     dtype = T.dtype
     eps = torch.finfo(dtype).eps
@@ -302,27 +310,37 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     rho = _dot(q, y)
     r = tuple(torch.addcmul(yi, rho, qi, value=-1) for yi, qi in zip(y, q))
     res = _dot(r, r).sqrt()
-    # lower bound on l2 - rho: two Newton steps from 0 on the deflated cubic
+    # lower bound on l2 - rho: Newton steps from 0 on the deflated cubic
     # (p(rho + x) - p(rho)) / x = x^3 + 4 rho x^2 + (p''(rho) / 2) x + p'(rho), increasing and concave
-    # left of its smallest root, so Newton from 0 increases monotonically towards it from below.
+    # left of its smallest root, so Newton from 0 increases monotonically towards it from below. Each
+    # step's numerator is decreased and its denominator increased by a round-off margin: where both
+    # are at round-off level (a triple smallest eigenvalue: p'(rho) = p''(rho) = 0) the bound is 0.
     rho2 = rho * rho
     k1 = torch.addcmul(-e3, 4.0 * rho2 - 1.0, rho)  # p'(rho) = -e3(Ah - rho I)
     k2 = 6.0 * rho2 - 0.5  # p''(rho) / 2 = e2(Ah - rho I)
     k3 = 4.0 * rho
-    gap_lb = -k1 / k2
+    margin = _GAP_MARGIN_C * eps
+    gap_lb = _safe_step(-k1, k2, margin)
     for _ in range(_GAP_NEWTON_STEPS):
         cub = torch.addcmul(k1, torch.addcmul(k2, gap_lb + k3, gap_lb), gap_lb)
         dcub = torch.addcmul(k2, 3.0 * gap_lb + 2.0 * k3, gap_lb)
-        gap_lb = gap_lb - cub / dcub
+        gap_lb = gap_lb + _safe_step(-cub, dcub, margin)
     unit = eps * _ROUND_C0
     tol = FALLBACK_TOL.get(dtype, FALLBACK_TOL[torch.float32])
     ok = (res + unit) <= tol * gap_lb  # False for NaN
     ok &= torch.isfinite(res)
+    # the backward's gap guard in normalised units, eps / (m f) = gap_eps_rel ||A / m||_F / f + 1e-30 / (m f)
+    # with ||A / m||_F = sqrt(f^2 + 4 t^2); where it exceeds 1 (norms below ~1e-30, or huge shifts
+    # with a large gap_eps_rel) the guard dominates every gap and its closed form would overflow:
+    # those samples take the exact path too
+    tf = t * inv_f
+    eps_hat = torch.addcmul(gap_eps_rel * torch.addcmul(torch.ones_like(tf), tf, tf, value=4.0).sqrt(), 1e-30 / m, inv_f)
+    ok &= eps_hat <= 1.0
 
     sign = torch.where(q[3] < 0, -1.0, 1.0).to(dtype)
     q = torch.stack(q) * sign
     l1 = (rho * f + t) * m
-    saved = {"S": T, "rho": rho, "inv_f": inv_f, "m": m, "tf": t * inv_f}
+    saved = {"S": T, "rho": rho, "inv_f": inv_f, "m": m, "eps_hat": eps_hat}
     return q, l1, ~ok, saved
 
 
@@ -338,9 +356,7 @@ def _fast_backward(q: torch.Tensor, saved: dict, gap_eps_rel: float, grad_q: tor
         pg = tuple(torch.addcmul(gi, qg, qi, value=-1) for gi, qi in zip(g, qs))
         # guarded pseudo-inverse: u = h(M) Pg with h(g) = g / (g^2 + eps^2) on the complement of q.
         # With M' = M + q q^T and X = M'^{-1}: h(M') = (M' + eps^2 X)^{-1}, and Pg has no q part.
-        rho, tf, m, inv_f = saved["rho"], saved["tf"], saved["m"], saved["inv_f"]
-        # eps / (m f) = gap_eps_rel ||A / m||_F / f + 1e-30 / (m f), ||A / m||_F = sqrt(f^2 + 4 t^2)
-        eps_hat = torch.addcmul(gap_eps_rel * torch.addcmul(torch.ones_like(tf), tf, tf, value=4.0).sqrt(), 1e-30 / m, inv_f)
+        rho, eps_hat, m, inv_f = saved["rho"], saved["eps_hat"], saved["m"], saved["inv_f"]
         Mp = _shift_deflate(S, rho, qs)
         s, c = _minors(Mp)
         k = eps_hat * eps_hat / _det(s, c)
@@ -469,7 +485,7 @@ class _MinEigFastC(torch.autograd.Function):
         theta = x.reshape(n, 16)[:, list(_LOWER_FLAT)] if is_matrix else x
         theta = theta.to(torch.float64).contiguous()
         tol = FALLBACK_TOL.get(x.dtype, FALLBACK_TOL[torch.float32])
-        q, l1, flags = fast_eig_cpu.forward(theta, tol)
+        q, l1, flags = fast_eig_cpu.forward(theta, tol, gap_eps_rel)
         idx = flags.nonzero().squeeze(1)  # the one host sync
         fb = None
         if idx.numel():

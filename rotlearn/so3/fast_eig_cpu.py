@@ -101,7 +101,7 @@ def load():
                       "using the slower pure-torch fast path", RuntimeWarning, stacklevel=3)
         return None
     ptr, i64, dbl, i32 = ctypes.c_void_p, ctypes.c_int64, ctypes.c_double, ctypes.c_int
-    lib.rl_min_eig4_forward.argtypes = [ptr, ptr, ptr, ptr, i64, dbl, i32]
+    lib.rl_min_eig4_forward.argtypes = [ptr, ptr, ptr, ptr, i64, dbl, dbl, i32]
     lib.rl_min_eig4_forward.restype = None
     lib.rl_min_eig4_backward.argtypes = [ptr, ptr, ptr, ptr, ptr, i64, dbl, i32]
     lib.rl_min_eig4_backward.restype = None
@@ -134,11 +134,12 @@ def _check(t: torch.Tensor, shape: tuple, name: str) -> None:
                          f"got {t.dtype} {t.device} {tuple(t.shape)} contiguous={t.is_contiguous()}")
 
 
-def forward(theta: torch.Tensor, tol: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def forward(theta: torch.Tensor, tol: float, gap_eps_rel: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """theta (n, 10) float64 -> q (n, 4) float64 (xyzw, q_w >= 0), l1 (n,), flags (n,) uint8.
 
-    ``flags``: ``FLAG_OK``; ``FLAG_FALLBACK`` where the error bound exceeds ``tol`` radians (q and l1
-    there are not to be used); ``FLAG_NONFINITE`` where an entry of theta is NaN or Inf.
+    ``flags``: ``FLAG_OK``; ``FLAG_FALLBACK`` where the error bound exceeds ``tol`` radians or the
+    backward's gap guard ``gap_eps_rel`` would dominate every gap (q and l1 there are not to be
+    used); ``FLAG_NONFINITE`` where an entry of theta is NaN or Inf.
     """
     lib = load()
     n = theta.shape[0]
@@ -146,7 +147,8 @@ def forward(theta: torch.Tensor, tol: float) -> tuple[torch.Tensor, torch.Tensor
     q = theta.new_empty(n, 4)
     l1 = theta.new_empty(n)
     flags = torch.empty(n, dtype=torch.uint8)
-    lib.rl_min_eig4_forward(theta.data_ptr(), q.data_ptr(), l1.data_ptr(), flags.data_ptr(), n, tol, _threads(n))
+    lib.rl_min_eig4_forward(theta.data_ptr(), q.data_ptr(), l1.data_ptr(), flags.data_ptr(), n, tol, gap_eps_rel,
+                            _threads(n))
     return q, l1, flags
 
 

@@ -17,6 +17,7 @@
 #define LAGUERRE_STEPS 4
 #define LEFT_START (-0.87)  /* < -sqrt(3)/2: left of every eigenvalue of a trace-0, unit-norm 4x4 matrix */
 #define ROUND_C0 8.0
+#define GAP_MARGIN_C 64.0
 
 /* what pads a block's unused lanes: diag(1, 2, 3, 4), well conditioned, min-eigenvector e_0 */
 static const double PAD_THETA[10] = {1.0, 0.0, 0.0, 0.0, 2.0, 0.0, 0.0, 3.0, 0.0, 4.0};
@@ -154,8 +155,26 @@ static INLINE double laguerre_min(double e3, double e4) {
     return x;
 }
 
+/* The backward's gap guard eps in normalised units: (gap_eps_rel ||A||_F + 1e-30) / (mx f), where
+ * ||A||_F = mx sqrt(f^2 + 4 t^2). */
+static INLINE double guard_eps(double gap_eps_rel, double mx, double t, double f) {
+    double tf = t / f;
+    return gap_eps_rel * sqrt(1.0 + 4.0 * tf * tf) + 1e-30 / (mx * f);
+}
+
+/* A Newton step of the gap bound, max(num - m, 0) / (den + m) with the round-off margin m, 0 where
+ * that denominator is not positive: where both are at round-off level (a triple smallest
+ * eigenvalue) the bound stays 0. NaN stays NaN. */
+static INLINE double safe_step(double num, double den) {
+    double m = GAP_MARGIN_C * DBL_EPSILON;
+    double n = num - m;
+    n = n > 0.0 ? n : (n == n ? 0.0 : n);
+    den += m;
+    return den > 0.0 ? n / den : (den == den ? 0.0 : den);
+}
+
 /* One sample of the forward pass; see fast_eig.py steps 1-5. */
-static INLINE void forward_one(const double a[10], double tol, double q[4], double *l1, uint8_t *flag) {
+static INLINE void forward_one(const double a[10], double tol, double gap_eps_rel, double q[4], double *l1, uint8_t *flag) {
     sym4 S;
     double mx, t, f;
     int finite = normalise(a, &S, &mx, &t, &f);
@@ -200,12 +219,15 @@ static INLINE void forward_one(const double a[10], double tol, double q[4], doub
     double res = sqrt(dot4(r, r));
     double rho2 = rho * rho;
     double k1 = (4.0 * rho2 - 1.0) * rho - e3, k2 = 6.0 * rho2 - 0.5, k3 = 4.0 * rho;
-    double gap = -k1 / k2;
+    double gap = safe_step(-k1, k2);
     double cub = ((gap + k3) * gap + k2) * gap + k1;
     double dcub = (3.0 * gap + 2.0 * k3) * gap + k2;
-    gap -= cub / dcub;
+    gap += safe_step(-cub, dcub);
     int ok = (res + ROUND_C0 * DBL_EPSILON) <= tol * gap; /* false for NaN */
     ok &= (res <= DBL_MAX);
+    /* where the backward's gap guard exceeds 1 in normalised units (norms below ~1e-30, huge shifts
+     * with a large gap_eps_rel) it dominates every gap and its closed form would overflow: exact path */
+    ok &= guard_eps(gap_eps_rel, mx, t, f) <= 1.0;
 
     double sign = q[3] < 0.0 ? -1.0 : 1.0;
     _Pragma("GCC unroll 16") for (int k = 0; k < 4; k++) q[k] *= sign;
@@ -225,10 +247,7 @@ static INLINE void backward_one(const double a[10], const double qin[4], const d
     double y[4], u[4];
     symvec(S, q, y);
     double rho = dot4(q, y);
-    /* eps of the gap guard in normalised units: (gap_eps_rel ||A||_F + 1e-30) / (mx f), where
-     * ||A||_F = mx sqrt(f^2 + 4 t^2) */
-    double tf = t / f;
-    double eps = gap_eps_rel * sqrt(1.0 + 4.0 * tf * tf) + 1e-30 / (mx * f);
+    double eps = guard_eps(gap_eps_rel, mx, t, f);
     double qg = dot4(q, g);
     double pg[4];
     _Pragma("GCC unroll 16") for (int k = 0; k < 4; k++) pg[k] = g[k] - qg * q[k];
@@ -269,7 +288,7 @@ static INLINE void load_block(const double *src, int64_t i0, int64_t m, int widt
 }
 
 void rl_min_eig4_forward(const double *theta, double *q_out, double *l1_out, uint8_t *flag, int64_t n,
-                         double tol, int threads) {
+                         double tol, double gap_eps_rel, int threads) {
     int64_t nblocks = (n + BLOCK - 1) / BLOCK;
 #pragma omp parallel for schedule(static) num_threads(threads) if (threads > 1)
     for (int64_t b = 0; b < nblocks; b++) {
@@ -280,7 +299,7 @@ void rl_min_eig4_forward(const double *theta, double *q_out, double *l1_out, uin
         for (int j = 0; j < BLOCK; j++) {
             double aj[10] = {a[0][j], a[1][j], a[2][j], a[3][j], a[4][j], a[5][j], a[6][j], a[7][j], a[8][j], a[9][j]};
             double qj[4];
-            forward_one(aj, tol, qj, &l1[j], &fl[j]);
+            forward_one(aj, tol, gap_eps_rel, qj, &l1[j], &fl[j]);
             q[0][j] = qj[0]; q[1][j] = qj[1]; q[2][j] = qj[2]; q[3][j] = qj[3];
         }
         for (int64_t j = 0; j < m; j++) {

@@ -175,13 +175,16 @@ class KittiDataModule(ImagePairDataModule):
         cache, cache_dir: frame cache on/off and its folder (``None``: see :func:`default_cache_dir`).
         corrupt_fraction: fraction of test pairs corrupted by random erasing, in [0, 1].
         val_stride: validation uses every ``val_stride``-th test pair.
+        mean, std: input normalisation ``(x / 255 - mean) / std`` (paper: 0, 1, i.e. ``x / 255``); the
+            random erasing of the corruption writes 0 after it, so ``mean`` is the erased value's
+            intensity (0: black).
         seed: seeds the shuffling and the corruption.
     """
 
     def __init__(self, root: str | None = None, test_seq: str | int = "00", train_seqs: Sequence[str | int] | None = None,
                  camera: str = "image_2", image_size: int = 224, reverse_pairs: bool = True, batch_size: int = 32,
                  eval_batch_size: int = 64, num_workers: int = 0, cache: bool = True, cache_dir: str | None = None,
-                 corrupt_fraction: float = 0.0, val_stride: int = 1, seed: int = 0):
+                 corrupt_fraction: float = 0.0, val_stride: int = 1, mean: float = 0.0, std: float = 1.0, seed: int = 0):
         super().__init__()
         if root is None or str(root).strip() in ("", "???"):
             raise ValueError("data.root must be set to the KITTI odometry folder (the one holding sequences/ and poses/)")
@@ -211,6 +214,8 @@ class KittiDataModule(ImagePairDataModule):
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir else default_cache_dir(self.root)
         self.corrupt_fraction = check_range("data.corrupt_fraction", corrupt_fraction, 0.0, 1.0)
         self.val_stride = check_positive_int("data.val_stride", val_stride)
+        self.mean = float(mean)
+        self.std = check_range("data.std", std, 0.0, float("inf"), low_open=True)
         self.seed = int(seed)
         self.grey = self.camera in ("image_0", "image_1")
         self.preprocess = Preprocess(self.image_size, self.grey, mode="stretch")
@@ -252,9 +257,9 @@ class KittiDataModule(ImagePairDataModule):
             r[:, 0] = sid
             rows.append(r)
             targets.append(t)
-        self._train = PairDataset(stores, torch.cat(rows), torch.cat(targets))
+        self._train = PairDataset(stores, torch.cat(rows), torch.cat(targets), mean=self.mean, std=self.std)
         r, t = self._sequence_pairs(self.test_seq, reverse=False)
-        clean = PairDataset(stores, r, t)
+        clean = PairDataset(stores, r, t, mean=self.mean, std=self.std)
         self._val = clean.subset(torch.arange(0, len(clean), self.val_stride))
         self._test_splits = named_test_splits("test", clean, self.corrupt_fraction, self.image_size,
                                               stream_generator(self.seed, CORRUPT_STREAM))

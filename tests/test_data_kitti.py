@@ -120,6 +120,24 @@ def test_corruption_last_fraction_flagged_and_erased(tmp_path):
     assert torch.equal(again.test_datasets()["test_corrupted"].boxes, ds.boxes)
 
 
+def test_normalisation_and_the_erased_value(tmp_path):
+    """data.mean / data.std normalise (x / 255 - mean) / std; the corruption then erases to 0 (intensity mean)."""
+    write_kitti(tmp_path / "k", n_frames=9)
+    plain = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3)
+    norm = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3, mean=0.45, std=0.25)
+    for m in (plain, norm):
+        m.setup()
+    a = next(iter(plain.test_dataloaders()["test_corrupted"]))
+    b = next(iter(norm.test_dataloaders()["test_corrupted"]))
+    assert torch.allclose(b["input"][:4], (a["input"][:4] - 0.45) / 0.25, atol=1e-6)
+    assert 0.0 <= a["input"][:4].min() and a["input"][:4].max() <= 1.0
+    top, left, h, w = norm.test_datasets()["test_corrupted"].boxes[4].tolist()
+    assert (b["input"][4, :, top:top + h, left:left + w] == 0).all()
+    assert torch.allclose(next(iter(norm.train_dataloader()))["input"].mean(), torch.tensor(0.0), atol=0.5)
+    with pytest.raises(ValueError, match="data.std"):
+        dm(tmp_path / "k", tmp_path, std=0.0)
+
+
 def test_random_erasing_boxes_follow_the_ranges():
     g = torch.Generator().manual_seed(0)
     b = random_erasing_boxes(2000, 64, 48, g)

@@ -253,7 +253,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="demo_data", help="output folder (gets kitti/ and euroc/)")
     p.add_argument("--images", default=None, help="folder of your own photographs (default: scikit-image's)")
-    p.add_argument("--frames", type=int, default=100, help="frames per KITTI sequence")
+    p.add_argument("--frames", type=int, default=800, help="frames per KITTI sequence")
     p.add_argument("--mav-frames", type=int, default=600, help="frames per EuRoC sequence")
     p.add_argument("--yaw-step", type=float, default=8.0, help="std of the yaw step between frames (degrees)")
     p.add_argument("--seed", type=int, default=0)

@@ -1,7 +1,9 @@
 # @package _global_
 # A quick CPU run on the demo data of scripts/make_demo_data.py (KITTI layout, real photographs seen
-# by a camera that only rotates): 64 x 64 frames, test sequence 00, trained on the other seven, with
-# a narrow version of the paper's CNN (same 7 + 2 layers, 1/8 of the widths).
+# by a camera that only rotates): 64 x 64 frames, test sequence 00 (799 pairs), trained on the other
+# seven (11,186 pairs with the reversed ones) for 4 epochs, with a narrow version of the paper's CNN
+# (same 7 + 2 layers, 1/8 of the widths). Inputs normalised (x / 255 - 0.45) / 0.25 as the MAV ones,
+# so that the corruption's erased rectangles (value 0) have the mean intensity (docs/datasets.md).
 #   python scripts/make_demo_data.py --out demo_data
 #   python train.py experiment=kitti_demo            (data.root=... for another folder)
 defaults:
@@ -17,8 +19,10 @@ data:
   image_size: 64
   test_seq: "00"
   batch_size: 16
+  mean: 0.45
+  std: 0.25
 optim:
   lr: 1.0e-3
 trainer:
-  max_epochs: 25
+  max_epochs: 4
   enable_progress_bar: false

@@ -2,13 +2,19 @@
 
 This is the ``solver="fast"`` path of the A layer (``rotlearn.so3.qcqp``). It returns the same
 quantity as ``torch.linalg.eigh``-then-first-column: the unit eigenvector ``q`` of the smallest
-eigenvalue ``l1`` (xyzw, sign fixed so that ``q_w >= 0``), and ``l1`` itself, but with a few hundred
-fused element-wise tensor ops instead of a batched LAPACK call. Everything is pure torch: it runs on
-CPU and CUDA, batch shapes ``(..., 4, 4)``, float32 and float64 (other floating dtypes are computed
-in float32). Like ``eigh`` it reads the *lower* triangle of ``A``.
+eigenvalue ``l1`` (xyzw, sign fixed so that ``q_w >= 0``), and ``l1`` itself, in closed form instead
+of a batched LAPACK call. Like ``eigh`` it reads the *lower* triangle of ``A``; batch shapes
+``(..., 4, 4)``, float32 and float64.
 
-Method (per sample, all samples at once, "structure of arrays": each of the 10 matrix entries is one
-contiguous ``(N,)`` tensor):
+Two backends compute the method below (``resolve_backend``; ``$ROTLEARN_FAST_EIG_BACKEND``):
+
+- ``c`` (the default for CPU tensors): one fused C kernel, forward and backward, each sample in
+  float64 whatever the input dtype (``rotlearn.so3.fast_eig_cpu``, ``csrc/min_eig4.c``);
+- ``torch``: a few hundred element-wise tensor ops in the input's dtype (other floating dtypes in
+  float32), on any device: the CUDA path.
+
+Method (per sample; the torch backend does all samples at once, "structure of arrays": each of the
+10 matrix entries is one contiguous ``(N,)`` tensor):
 
 1. Normalise: ``m = max |A_ij|``, ``t = tr(A / m) / 4``, ``f = ||A / m - t I||_F`` and
    ``Ah = (A / m - t I) / f``. ``Ah`` has trace 0 and unit Frobenius norm, so its eigenvalues lie in

@@ -1,6 +1,7 @@
 """Registries: short names -> classes, the same strings as the Hydra config options."""
 from __future__ import annotations
 
+import inspect
 from typing import Any, Callable, Generic, TypeVar
 
 T = TypeVar("T")
@@ -35,8 +36,16 @@ class Registry(Generic[T]):
             raise KeyError(f"unknown {self.kind} {name!r}; valid names: {', '.join(self.names())}") from None
 
     def build(self, name: str, **kwargs: Any) -> T:
-        """Instantiate entry ``name`` with ``kwargs``."""
-        return self.get(name)(**kwargs)
+        """Instantiate entry ``name`` with ``kwargs``; an option it does not take is a ``TypeError`` naming it."""
+        factory = self.get(name)
+        params = inspect.signature(factory).parameters.values()
+        if not any(p.kind is p.VAR_KEYWORD for p in params):
+            valid = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
+            unknown = sorted(set(kwargs) - set(valid))
+            if unknown:
+                raise TypeError(f"{self.kind} {name!r} has no option {', '.join(map(repr, unknown))}; "
+                                f"its options: {', '.join(valid) or 'none'}")
+        return factory(**kwargs)
 
     def names(self) -> list[str]:
         return sorted(self._entries)

@@ -99,3 +99,15 @@ def test_command_line_bad_value_exits_with_the_message(tmp_path):
     )
     assert proc.returncode != 0
     assert "data.sigma must be in [0.0, inf], got -1" in proc.stderr
+
+
+def test_registry_entry_rejects_an_option_it_does_not_take():
+    """An option that reaches a registry entry it does not belong to (e.g. from an experiment file) is named."""
+    from rotlearn.ood.methods import OOD_METHODS
+    from rotlearn.representations import REPRESENTATIONS
+
+    with pytest.raises(TypeError, match=r"OOD method 'dt' has no option 'ae'; its options: none"):
+        OOD_METHODS.build("dt", ae={"epochs": 3})
+    with pytest.raises(TypeError, match=r"representation 'A' has no option 'solvr'; its options: solver, gap_eps_rel"):
+        REPRESENTATIONS.build("A", solvr="eigh")
+    assert REPRESENTATIONS.build("A", solver="eigh").solver == "eigh"

@@ -1,7 +1,8 @@
 # @package _global_
 # Table I (experiment=kitti_table1) at demo scale: the data, network and settings of
 # experiment=kitti_demo, test sequence 00 (add data.test_seq='"02"' etc. or sweep it), quat / 6D / A,
-# ood=all (A + DT, 6D + AE with a 3-epoch autoencoder), the second half of the test set corrupted.
+# ood=all (A + DT, 6D + AE), the second half of the test set corrupted. The autoencoder trains for
+# 3 epochs here (ood.ae.epochs; the 11k demo pairs are 8x the default demo's 1.4k).
 #   python scripts/make_demo_data.py --out demo_data
 #   python train.py experiment=kitti_table1_demo
 #   python scripts/ood_tables.py <sweep dir>
@@ -12,11 +13,10 @@ defaults:
 task_name: kitti_table1_demo
 data:
   corrupt_fraction: 0.5
-ood:
-  ae: {epochs: 3}
 
 hydra:
   mode: MULTIRUN
   sweeper:
     params:
       rep: quat,6D,A
+      ood.ae.epochs: 3

@@ -62,7 +62,12 @@ def record_failure(cfg: DictConfig, error: BaseException) -> Path:
 
 
 def run_recorded(cfg: DictConfig, job: Callable[[DictConfig], Any]) -> Any:
-    """``job(cfg)``; on an exception record it (rank 0) and re-raise, or in a multirun return :func:`worst_value`."""
+    """``job(cfg)``; on an exception record it (rank 0) and re-raise, or in a multirun return :func:`worst_value`.
+
+    A new attempt in a run directory supersedes an earlier failure there: its ``error.txt`` is removed first.
+    """
+    if rank_zero_only.rank == 0:
+        (Path(cfg.paths.output_dir) / ERROR_FILE).unlink(missing_ok=True)
     try:
         return job(cfg)
     except Exception as error:  # KeyboardInterrupt and SystemExit stop the whole sweep

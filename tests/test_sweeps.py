@@ -121,3 +121,21 @@ def test_launcher_configs_compose():
     assert joblib._target_.endswith("JoblibLauncher")
     assert optuna.mode.name == "MULTIRUN" and optuna.sweeper.direction == "minimize"
     assert optuna.sweeper.params == {"optim.lr": "tag(log, interval(1.0e-5, 1.0e-2))"}
+
+
+def test_a_new_attempt_supersedes_an_earlier_failure(tmp_path):
+    """run_recorded: a failure leaves error.txt; a later successful attempt in the same directory removes it."""
+    from omegaconf import OmegaConf
+
+    from rotlearn.sweep import ERROR_FILE, run_recorded
+
+    cfg = OmegaConf.create({"paths": {"output_dir": str(tmp_path)}, "rep": {"name": "A"}, "data": {"name": "synthetic"}, "seed": 0})
+
+    def failing(_):
+        raise ValueError("bad option")
+
+    with pytest.raises(ValueError, match="bad option"):
+        run_recorded(cfg, failing)
+    assert "bad option" in (tmp_path / ERROR_FILE).read_text()
+    assert run_recorded(cfg, lambda _: 42) == 42
+    assert not (tmp_path / ERROR_FILE).exists()

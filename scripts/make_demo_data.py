@@ -83,6 +83,22 @@ def mosaic(images: list[np.ndarray], rng: np.random.Generator, cols: int = 4, ro
     return np.concatenate([np.concatenate(tiles[r * cols:(r + 1) * cols], 1) for r in range(rows)], 0)
 
 
+def flatten_bands(scene: np.ndarray, fraction: float) -> np.ndarray:
+    """The top and bottom ``fraction / 2`` of ``scene``'s rows replaced by smooth, textureless vertical
+    gradients (a sky and a ground, as in driving images): only the middle band keeps the photographs."""
+    h = scene.shape[0]
+    k = int(round(h * fraction / 2))
+    if k == 0:
+        return scene
+    out = scene.copy()
+    t = np.linspace(0.0, 1.0, k)[:, None, None]
+    sky = (1 - t) * np.array([150.0, 190.0, 235.0]) + t * np.array([225.0, 230.0, 235.0])
+    ground = (1 - t) * np.array([110.0, 105.0, 100.0]) + t * np.array([70.0, 68.0, 66.0])
+    out[:k] = np.broadcast_to(sky, (k, scene.shape[1], 3)).astype(np.uint8)
+    out[h - k:] = np.broadcast_to(ground, (k, scene.shape[1], 3)).astype(np.uint8)
+    return out
+
+
 def axis_rotation(axis: int, angle: np.ndarray) -> np.ndarray:
     c, s = np.cos(angle), np.sin(angle)
     R = np.zeros((*np.shape(angle), 3, 3))
@@ -139,11 +155,11 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
 
 
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
-                width: int = 320, height: int = 120, yaw_step_deg: float = 8.0) -> None:
+                width: int = 320, height: int = 120, yaw_step_deg: float = 8.0, flat_fraction: float = 0.0) -> None:
     (out / "poses").mkdir(parents=True, exist_ok=True)
     for s, seq in enumerate(KITTI_SEQUENCES):
         R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        frames = render(mosaic(images, rng), R_w, width, height)
+        frames = render(flatten_bands(mosaic(images, rng), flat_fraction), R_w, width, height)
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
             (seq_dir / cam).mkdir(parents=True, exist_ok=True)
@@ -256,12 +272,16 @@ def main() -> None:
     p.add_argument("--frames", type=int, default=800, help="frames per KITTI sequence")
     p.add_argument("--mav-frames", type=int, default=600, help="frames per EuRoC sequence")
     p.add_argument("--yaw-step", type=float, default=8.0, help="std of the yaw step between frames (degrees)")
+    p.add_argument("--flat-fraction", type=float, default=0.0,
+                   help="KITTI: fraction of the scene's rows (top and bottom bands) made textureless, in [0, 1)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
+    if not 0.0 <= a.flat_fraction < 1.0:
+        p.error(f"--flat-fraction must be in [0, 1), got {a.flat_fraction}")
     rng = np.random.default_rng(a.seed)
     images = load_images(a.images)
     out = Path(a.out)
-    write_kitti(out / "kitti", images, a.frames, rng, yaw_step_deg=a.yaw_step)
+    write_kitti(out / "kitti", images, a.frames, rng, yaw_step_deg=a.yaw_step, flat_fraction=a.flat_fraction)
     write_euroc(out / "euroc", images, a.mav_frames, rng, yaw_step_deg=a.yaw_step)
 
 

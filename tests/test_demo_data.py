@@ -47,3 +47,20 @@ def test_demo_layouts_load_and_frames_follow_the_rotations(tmp_path):
     mav.setup()
     assert mav.unmatched_frames == {"indoor_01": 3, "outdoor_01": 3, "transition_01": 3}
     assert all(torch.isfinite(b["target"]).all() for b in mav.test_dataloader())
+
+
+def test_flat_bands_make_the_top_and_bottom_of_the_scene_textureless():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_demo_data", REPO / "scripts" / "make_demo_data.py")
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    scene = np.random.default_rng(0).integers(0, 256, (100, 60, 3), dtype=np.uint8)
+    out = demo.flatten_bands(scene, 0.6)
+    assert out.shape == scene.shape and out.dtype == np.uint8
+    assert (out[:30] == out[:30, :1]).all() and (out[70:] == out[70:, :1]).all()  # rows constant: no texture
+    assert np.array_equal(out[30:70], scene[30:70])
+    assert np.array_equal(demo.flatten_bands(scene, 0.0), scene)
+    bad = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--flat-fraction", "1.0"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode != 0 and "--flat-fraction must be in [0, 1)" in bad.stderr

@@ -125,15 +125,15 @@ def make_layers(device: str = "cpu") -> dict:
     from rotlearn.representations import build_representation
     from rotlearn.so3 import fast_eig
     from rotlearn.so3 import sixd_to_rotmat, special_procrustes, unitquat_to_rotmat
-    from rotlearn.so3.fast_eig import symmat_min_eig_fast, theta_min_eig_fast
-    from rotlearn.so3.qcqp import theta_to_symmat, theta_to_unitquat
+    from rotlearn.so3.fast_eig import theta_min_eig_fast
+    from rotlearn.so3.qcqp import theta_to_unitquat
 
     layers = {
         "quat": (4, build_representation("quat").to_rotmat),
         "6D": (6, sixd_to_rotmat),
         "svd9": (9, lambda x: special_procrustes(x.unflatten(-1, (3, 3)))),
         "A (eigh)": (10, lambda x: unitquat_to_rotmat(theta_to_unitquat(x, solver="eigh"))),
-        "A (fast, torch)": (10, lambda x: unitquat_to_rotmat(symmat_min_eig_fast(theta_to_symmat(x), backend="torch")[0])),
+        "A (fast, torch)": (10, lambda x: unitquat_to_rotmat(theta_min_eig_fast(x, backend="torch")[0])),
     }
     if fast_eig.resolve_backend("auto", torch.device(device)) == "c":
         layers["A (fast, C)"] = (10, lambda x: unitquat_to_rotmat(theta_min_eig_fast(x, backend="c")[0]))

@@ -75,6 +75,8 @@ __all__ = [
     "theta_min_eig_fast",
     "resolve_backend",
     "BACKENDS",
+    "THETA_INDEX",
+    "THETA_FILL",
     "last_fallback_count",
     "fallback_stats",
     "reset_fallback_stats",
@@ -93,17 +95,16 @@ _ROUND_C0 = 8.0
 # round-off margin of the gap bound's Newton steps: C eps
 _GAP_MARGIN_C = 64.0
 
-# Lower-triangle (what eigh reads) flat indices of the 10 entries, in the order
-# a00 a01 a02 a03 a11 a12 a13 a22 a23 a33 (a_ij = A[j, i] for i < j).
-_LOWER_FLAT = (0, 4, 8, 12, 5, 9, 13, 10, 14, 15)
-_DIAG_ROWS = (0, 4, 7, 9)
-_FRO_WEIGHTS = (1.0, 2.0, 2.0, 2.0, 1.0, 2.0, 2.0, 1.0, 2.0, 1.0)
-
-# (i, j) of the 10 entries in that order, and for each of the 16 entries of a 4x4 matrix the entry
-# that fills it
-_PAIRS = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
-_FILL_FLAT = [next(k for k, (i, j) in enumerate(_PAIRS) if (i, j) in ((r, c), (c, r))) for r in range(4) for c in range(4)]
-_OFFDIAG = torch.tensor([float(i != j) for i, j in _PAIRS])
+#: The 10 entries of a symmetric 4x4 matrix, as (row, column) of its upper triangle, row by row:
+#: a00 a01 a02 a03 a11 a12 a13 a22 a23 a33 (theta's order, ``rotlearn.so3.qcqp``).
+THETA_INDEX = ((0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3))
+# their flat indices in the lower triangle (what eigh reads: a_ij = A[j, i] for i < j)
+_LOWER_FLAT = [4 * j + i for i, j in THETA_INDEX]
+_DIAG_ROWS = [k for k, (i, j) in enumerate(THETA_INDEX) if i == j]
+_OFFDIAG = torch.tensor([float(i != j) for i, j in THETA_INDEX])
+_FRO_WEIGHTS = tuple(1.0 + float(i != j) for i, j in THETA_INDEX)
+#: For each of the 16 entries of a 4x4 matrix, row-major, the index of the entry of the 10 that fills it.
+THETA_FILL = [THETA_INDEX.index((min(r, c), max(r, c))) for r in range(4) for c in range(4)]
 
 #: Implementations of the fast path: ``c`` the fused CPU kernel (``fast_eig_cpu``), ``torch`` the
 #: tensor-op version below (any device), ``auto`` the kernel for CPU tensors where it builds, else torch.
@@ -276,7 +277,7 @@ def _fast_core(T: torch.Tensor, gap_eps_rel: float):
     m = torch.pow(2.0, (torch.frexp(T.abs().amax(0))[1] - 1).to(dtype))
     T = T / m
     t = (T[0] + T[4] + T[7] + T[9]) * 0.25
-    T[list(_DIAG_ROWS)] -= t
+    T[_DIAG_ROWS] -= t
     w = torch.tensor(_FRO_WEIGHTS, dtype=dtype, device=T.device)[:, None]
     f = (T * T * w).sum(0).sqrt().clamp_min(tiny)
     inv_f = 1.0 / f
@@ -421,7 +422,7 @@ class _MinEigFast(torch.autograd.Function):
             _STATS["last"] = 0
             ctx.fb = (evals, evecs, q)
             return q.to(A.dtype), l1.to(A.dtype)
-        T = work.reshape(N, 16).T.contiguous()[list(_LOWER_FLAT)]  # (10, N): row gather, no strided index
+        T = work.reshape(N, 16).T.contiguous()[_LOWER_FLAT]  # (10, N): row gather, no strided index
         q, l1, bad, saved = _fast_core(T, gap_eps_rel)
         idx = bad.nonzero().squeeze(1)  # the one host sync
         nfb = idx.numel()
@@ -488,7 +489,7 @@ class _MinEigFastC(torch.autograd.Function):
     def forward(ctx, x: torch.Tensor, gap_eps_rel: float, is_matrix: bool):
         ctx.set_materialize_grads(False)
         n = x.shape[0]
-        theta = x.reshape(n, 16)[:, list(_LOWER_FLAT)] if is_matrix else x
+        theta = x.reshape(n, 16)[:, _LOWER_FLAT] if is_matrix else x
         theta = theta.to(torch.float64).contiguous()
         tol = FALLBACK_TOL.get(x.dtype, FALLBACK_TOL[torch.float32])
         q, l1, flags = fast_eig_cpu.forward(theta, tol, gap_eps_rel)
@@ -498,7 +499,7 @@ class _MinEigFastC(torch.autograd.Function):
             nonfinite = flags[idx] == fast_eig_cpu.FLAG_NONFINITE
             if bool(nonfinite.any()):
                 raise _NonFiniteInput(int(nonfinite.sum()), int(idx[nonfinite][0]))
-            qf, l1f, evals, evecs = _eigh_min(theta[idx][:, _FILL_FLAT].unflatten(-1, (4, 4)), torch.float64)
+            qf, l1f, evals, evecs = _eigh_min(theta[idx][:, THETA_FILL].unflatten(-1, (4, 4)), torch.float64)
             q[idx] = qf
             l1[idx] = l1f
             fb = (idx, evals, evecs, qf)
@@ -522,9 +523,9 @@ class _MinEigFastC(torch.autograd.Function):
             idx, evals, evecs, qf = ctx.fb
             Gf = _eigh_grad(evals, evecs, qf, None if gq is None else gq[idx], None if gl is None else gl[idx],
                             ctx.gap_eps_rel).flatten(1)
-            g[idx] = Gf[:, list(_LOWER_FLAT)] * (1.0 + _OFFDIAG.to(g.dtype))  # theta_ij fills A_ij and A_ji
+            g[idx] = Gf[:, _LOWER_FLAT] * (1.0 + _OFFDIAG.to(g.dtype))  # theta_ij fills A_ij and A_ji
         if ctx.is_matrix:  # the symmetric dL/dA: the diagonal entries, half of each off-diagonal one
-            g = (g / (1.0 + _OFFDIAG.to(g.dtype)))[:, _FILL_FLAT].unflatten(-1, (4, 4))
+            g = (g / (1.0 + _OFFDIAG.to(g.dtype)))[:, THETA_FILL].unflatten(-1, (4, 4))
         return g.to(ctx.in_dtype), None, None
 
 
@@ -607,6 +608,6 @@ def theta_min_eig_fast(theta: torch.Tensor, gap_eps_rel: float = 1e-6, backend: 
     if theta.numel() and resolve_backend(backend, theta.device) == "c":
         q, l1 = _apply_c(theta.reshape(-1, 10), gap_eps_rel, False, batch)
         return q.reshape(*batch, 4), l1.reshape(batch)
-    A = theta[..., _FILL_FLAT].unflatten(-1, (4, 4))
+    A = theta[..., THETA_FILL].unflatten(-1, (4, 4))
     check_finite_symmat(A)
     return symmat_min_eig_fast(A, gap_eps_rel, backend="torch")

@@ -18,17 +18,10 @@ from __future__ import annotations
 
 import torch
 
-from rotlearn.so3.fast_eig import check_finite_symmat, resolve_backend, symmat_min_eig_fast, theta_min_eig_fast
+from rotlearn.so3.fast_eig import THETA_FILL, THETA_INDEX, check_finite_symmat, symmat_min_eig_fast, theta_min_eig_fast
 
-#: Upper-triangle (row-major) index pairs of the 10 parameters of A.
-THETA_INDEX = [(0, 0), (0, 1), (0, 2), (0, 3), (1, 1), (1, 2), (1, 3), (2, 2), (2, 3), (3, 3)]
 _ROWS = torch.tensor([i for i, _ in THETA_INDEX])
 _COLS = torch.tensor([j for _, j in THETA_INDEX])
-# For each (i, j) of the 4x4 matrix, the index of the parameter that fills it.
-_FILL = torch.empty(4, 4, dtype=torch.long)
-for _k, (_i, _j) in enumerate(THETA_INDEX):
-    _FILL[_i, _j] = _FILL[_j, _i] = _k
-
 DEFAULT_GAP_EPS_REL = 1e-6
 
 
@@ -36,7 +29,7 @@ def theta_to_symmat(theta: torch.Tensor) -> torch.Tensor:
     """(..., 10) parameters -> (..., 4, 4) symmetric matrices ``A(theta)`` (upper triangle, row-major)."""
     if theta.shape[-1] != 10:
         raise ValueError(f"theta must have 10 entries in its last dimension, got shape {tuple(theta.shape)}")
-    return theta[..., _FILL.to(theta.device).flatten()].unflatten(-1, (4, 4))
+    return theta[..., THETA_FILL].unflatten(-1, (4, 4))
 
 
 def symmat_to_theta(A: torch.Tensor) -> torch.Tensor:
@@ -112,6 +105,6 @@ def theta_to_unitquat(theta: torch.Tensor, gap_eps_rel: float = DEFAULT_GAP_EPS_
 
     With ``solver="fast"`` on the C kernel (CPU) theta goes to the kernel directly, without building A.
     """
-    if solver == "fast" and resolve_backend(None, theta.device) == "c":
+    if solver == "fast":
         return theta_min_eig_fast(theta, gap_eps_rel)[0]
     return symmat_min_eigvec(theta_to_symmat(theta), gap_eps_rel, solver)

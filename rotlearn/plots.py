@@ -126,13 +126,19 @@ def plot_risk_coverage(curves: list[tuple[str, str, float, float]], path: Path) 
 
 
 def plot_dispersion_scatter(fit: dict[str, Any], splits: dict[str, dict[str, Any]], threshold: float, path: Path) -> None:
-    """Fig. 6: error against tr(Lambda) for the training set and every test split, with the DT threshold."""
+    """Fig. 6: error against tr(Lambda) for the training set and every test split, with the DT threshold.
+
+    The x axis is linear, as the paper's, over the 0.5-100th percentile of all plotted scores (tr(Lambda)
+    <= 0; its scale grows with training, so fixed limits would not fit every model).
+    """
     fig, ax = plt.subplots(figsize=(6, 4))
     sets = [("train", fit)] + list(splits.items())
+    plotted = []
     for i, (name, res) in enumerate(sets):
         if "dispersion" not in res:
             continue
         d, e = res["dispersion"].numpy(), res["err_deg"].numpy()
+        plotted.append(d)
         corrupted = res["corrupted"].numpy().astype(bool)
         if corrupted.any():
             ax.scatter(d[~corrupted], e[~corrupted], s=6, alpha=0.5, color=f"C{i}", label=f"{name} (clean)")
@@ -140,7 +146,11 @@ def plot_dispersion_scatter(fit: dict[str, Any], splits: dict[str, dict[str, Any
         else:
             ax.scatter(d, e, s=6, alpha=0.5, color=f"C{i}", label=name)
     ax.axvline(threshold, color="k", linestyle="--", label="DT threshold")
-    ax.set_xscale("symlog")
+    if plotted:
+        scores = np.concatenate(plotted + [np.array([threshold])])
+        lo, hi = np.percentile(scores, 0.5), scores.max()
+        pad = 0.03 * max(hi - lo, 1e-12)
+        ax.set_xlim(lo - pad, hi + pad)
     ax.set_yscale("log")
     ax.set_xlabel("tr(Lambda)")
     ax.set_ylabel("angular error (deg)")
@@ -189,6 +199,27 @@ def plot_split_errors(rows: list[list[Any]], path: Path, title: str = "") -> Non
     axes[1].legend(fontsize=7)
     if title:
         fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_fig8(rows: list[list[Any]], splits: list[str], path: Path, title: str = "") -> None:
+    """Fig. 8: mean error of the kept samples per test split (x) and model (bars).
+
+    ``rows``: ``[model label, split 1 err, split 1 kept %, split 2 err, ...]`` as from ``split_table``.
+    """
+    fig, ax = plt.subplots(figsize=(2.2 + 1.6 * len(splits), 3.8))
+    width = 0.8 / max(len(rows), 1)
+    for j, row in enumerate(rows):
+        x = [i + (j - (len(rows) - 1) / 2) * width for i in range(len(splits))]
+        ax.bar(x, [row[1 + 2 * i] for i in range(len(splits))], width, label=row[0], color=f"C{j}")
+    ax.set_xticks(range(len(splits)), [s.replace("_", " ") for s in splits], fontsize=8)
+    ax.set_ylabel("mean error of kept samples (deg)")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.legend(fontsize=7)
+    if title:
+        ax.set_title(title, fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -7,7 +7,8 @@
     python train.py experiment=belief_synthetic
     python scripts/ood_tables.py outputs/belief_synthetic/multiruns/<time> --belief  # NLL, calibration, AUROC
 
-Writes table1.md/.csv and fig7.png (or splits.md/.csv, belief.md/.csv) into the directory (or --out).
+Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, or belief.md/.csv) into the directory
+(or --out).
 """
 import argparse
 import sys
@@ -16,7 +17,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rotlearn.paper_tables import BELIEF_COLUMNS, belief_table, reported_splits, split_table, table1  # noqa: E402
-from rotlearn.plots import plot_split_errors  # noqa: E402
+from rotlearn.plots import plot_fig8, plot_split_errors  # noqa: E402
 from rotlearn.results import collect_runs, write_csv  # noqa: E402
 
 
@@ -46,6 +47,7 @@ def main() -> int:
         text, rows = split_table(runs, splits)
         header = ["model"] + [f"{s}/{c}" for s in splits for c in ("err_mean_kept_deg", "kept_pct")]
         name = "splits"
+        plot_fig8(rows, splits, out / "fig8.png", title=str(args.root))
     else:
         text, rows = table1(runs, tuple(args.seqs.split(",")))
         if not rows:

@@ -110,14 +110,33 @@ def test_corruption_last_fraction_flagged_and_erased(tmp_path):
     assert torch.equal(clean["input"][:4], bad["input"][:4])
     assert torch.equal(clean["target"], bad["target"])
     ds = m.test_datasets()["test_corrupted"]
+    assert ds.boxes.shape == (8, 2, 4)
     for i in range(4, 8):
-        top, left, h, w = ds.boxes[i].tolist()
-        assert 0.25 * 256 - 16 <= h * w <= 0.5 * 256 + 16
-        assert (bad["input"][i, :, top:top + h, left:left + w] == 0).all()  # both frames
+        for f, channels in enumerate((slice(0, 3), slice(3, 6))):  # a rectangle per frame
+            top, left, h, w = ds.boxes[i, f].tolist()
+            assert 0.25 * 256 - 16 <= h * w <= 0.5 * 256 + 16
+            assert (bad["input"][i, channels, top:top + h, left:left + w] == 0).all()
+            outside = torch.ones(16, 16, dtype=torch.bool)
+            outside[top:top + h, left:left + w] = False
+            assert torch.equal(bad["input"][i, channels][:, outside], clean["input"][i, channels][:, outside])
+    assert not torch.equal(ds.boxes[4:, 0], ds.boxes[4:, 1])  # independent draws
     assert torch.equal(next(iter(m.test_dataloader()))["corrupted"], bad["corrupted"])
     again = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3)
     again.setup()
     assert torch.equal(again.test_datasets()["test_corrupted"].boxes, ds.boxes)
+
+
+def test_shared_corruption_erases_one_rectangle_from_both_frames(tmp_path):
+    write_kitti(tmp_path / "k", n_frames=9)
+    m = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, corrupt_boxes="shared", seed=3)
+    m.setup()
+    ds = m.test_datasets()["test_corrupted"]
+    assert torch.equal(ds.boxes[:, 0], ds.boxes[:, 1])
+    bad = next(iter(m.test_dataloaders()["test_corrupted"]))
+    top, left, h, w = ds.boxes[5, 0].tolist()
+    assert (bad["input"][5, :, top:top + h, left:left + w] == 0).all()
+    with pytest.raises(ValueError, match="data.corrupt_boxes"):
+        dm(tmp_path / "k", tmp_path, corrupt_boxes="both")
 
 
 def test_normalisation_and_the_erased_value(tmp_path):
@@ -131,8 +150,8 @@ def test_normalisation_and_the_erased_value(tmp_path):
     b = next(iter(norm.test_dataloaders()["test_corrupted"]))
     assert torch.allclose(b["input"][:4], (a["input"][:4] - 0.45) / 0.25, atol=1e-6)
     assert 0.0 <= a["input"][:4].min() and a["input"][:4].max() <= 1.0
-    top, left, h, w = norm.test_datasets()["test_corrupted"].boxes[4].tolist()
-    assert (b["input"][4, :, top:top + h, left:left + w] == 0).all()
+    top, left, h, w = norm.test_datasets()["test_corrupted"].boxes[4, 1].tolist()
+    assert (b["input"][4, 3:, top:top + h, left:left + w] == 0).all()
     assert torch.allclose(next(iter(norm.train_dataloader()))["input"].mean(), torch.tensor(0.0), atol=0.5)
     with pytest.raises(ValueError, match="data.std"):
         dm(tmp_path / "k", tmp_path, std=0.0)

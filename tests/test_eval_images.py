@@ -29,3 +29,26 @@ def test_eval_py_on_a_kitti_checkpoint_with_every_method(tmp_path):
     bad = subprocess.run([sys.executable, "eval.py", f"ckpt_path={run_dir}/checkpoints/last.ckpt", "ood.qq=1"],
                          cwd=REPO, capture_output=True, text=True, timeout=300)
     assert bad.returncode != 0 and "unknown config key 'ood.qq'" in bad.stderr and "Valid keys of ood" in bad.stderr
+
+
+def test_table1_demo_sweep_shares_one_autoencoder_and_prints_the_table(tmp_path):
+    """experiment=kitti_table1_demo as a (tiny) multirun: 6D and A, ood=all, one autoencoder for both."""
+    write_kitti(tmp_path / "k", seqs=("00", "02"), n_frames=6)
+    sweep = tmp_path / "sweep"
+    proc = subprocess.run([sys.executable, "train.py", "experiment=kitti_table1_demo", f"data.root={tmp_path / 'k'}",
+                           "data.train_seqs=[02]", "data.image_size=16", "data.batch_size=4",
+                           f"data.cache_dir={tmp_path / 'cache'}", "model.channels=[8,8,8,8,8,8,8]",
+                           "model.hidden=16", "trainer.max_epochs=1", "ood.ae.epochs=1", "ood.ae.widths=[4,8]",
+                           "rep=6D,A", f"hydra.sweep.dir={sweep}"],
+                          cwd=REPO, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert len(list((sweep / "autoencoders").glob("autoencoder_*.ckpt"))) == 1
+    logs = [p.read_text() for p in sorted(sweep.glob("*/train.log"))]
+    assert len(logs) == 2 and "reusing the autoencoder" in logs[1] and "reusing" not in logs[0]
+    for run in sorted(p for p in sweep.iterdir() if (p / "metrics.json").exists()):
+        m = json.loads((run / "metrics.json").read_text())
+        assert 0.0 <= m["test_corrupted/ae/kept_pct"] <= 100.0
+    table = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep)], cwd=REPO, capture_output=True,
+                           text=True, timeout=120)
+    assert table.returncode == 0, table.stderr
+    assert "| 00 | 6D + AE |" in table.stdout and "| 00 | A + DT |" in table.stdout

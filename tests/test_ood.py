@@ -76,6 +76,39 @@ def test_autoencoder_trains_and_scores_unseen_images_higher():
         ConvAutoencoder(3, (18, 16), widths=(8, 16))
 
 
+def test_autoencoder_is_shared_by_runs_on_the_same_training_set(tmp_path):
+    """ood.ae.share_dir: the second run on the same training pairs loads the first run's autoencoder."""
+    from types import SimpleNamespace
+
+    from rotlearn.data import build_datamodule
+    from rotlearn.ood.methods import AutoencoderRejection
+    from test_data_kitti import write_kitti
+
+    write_kitti(tmp_path / "k", seqs=("00", "02", "05"), n_frames=6)
+
+    def datamodule(train_seqs):
+        return build_datamodule("kitti", root=str(tmp_path / "k"), test_seq="00", train_seqs=train_seqs, image_size=16,
+                                batch_size=4, cache_dir=str(tmp_path / "cache"), corrupt_fraction=0.5)
+
+    module = SimpleNamespace(device=torch.device("cpu"))
+    share = tmp_path / "share"
+    torch.manual_seed(0)
+    first = AutoencoderRejection(epochs=1, widths=(4, 8), share_dir=str(share))
+    first.prepare(module, datamodule(["02"]), tmp_path / "run1")
+    assert len(list(share.glob("autoencoder_*.ckpt"))) == 1 and (tmp_path / "run1" / "autoencoder.ckpt").is_file()
+    torch.manual_seed(1)  # a fresh training would give other weights
+    second = AutoencoderRejection(epochs=1, widths=(4, 8), share_dir=str(share))
+    second.prepare(module, datamodule(["02"]), tmp_path / "run2")
+    assert not (tmp_path / "run2").exists()
+    for a, b in zip(first.autoencoder.state_dict().values(), second.autoencoder.state_dict().values()):
+        assert torch.equal(a, b)
+    other_data = AutoencoderRejection(epochs=1, widths=(4, 8), share_dir=str(share))
+    other_data.prepare(module, datamodule(["05"]), tmp_path / "run3")
+    other_epochs = AutoencoderRejection(epochs=2, widths=(4, 8), share_dir=str(share))
+    assert other_epochs.shared_path(datamodule(["02"])) != first.shared_path(datamodule(["02"]))
+    assert len(list(share.glob("autoencoder_*.ckpt"))) == 2 and not list(share.glob("*.partial"))
+
+
 @pytest.fixture(scope="module")
 def trained_A(tmp_path_factory):
     """A tiny A model on synthetic data, trained long enough that its dispersion means something."""

@@ -73,6 +73,7 @@ def test_split_and_belief_tables(tmp_path):
     text = (sweep / "splits.md").read_text()
     assert "test_outdoor err (deg) | test_outdoor kept %" in text and "test_indoor err (deg)" in text
     assert "| A + DT | 0.50 | 75.0 | 1.50 | 20.0 |" in text
+    assert (sweep / "fig8.png").stat().st_size > 0
     proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--belief"], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr

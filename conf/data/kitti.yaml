@@ -16,6 +16,7 @@ num_workers: 0
 cache: true                 # decode PNGs once into a memory-mapped .npy per sequence
 cache_dir: null             # null: <root>/.rotlearn_cache (or ~/.cache/rotlearn/... if root is read-only)
 corrupt_fraction: 0.0       # OOD study: random erasing on this last fraction of the test pairs
+corrupt_boxes: independent  # a rectangle per frame (the authors' code); shared: one for both frames
 val_stride: 1               # validation: every val_stride-th (clean) test pair
 mean: 0.0                   # input (x / 255 - mean) / std; paper: x / 255. The corruption erases to 0
 std: 1.0                    # after this, i.e. to intensity `mean` (0: black)

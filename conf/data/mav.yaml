@@ -27,4 +27,5 @@ num_workers: 0
 cache: true
 cache_dir: null             # null: <root>/.rotlearn_cache (or ~/.cache/rotlearn/... if root is read-only)
 corrupt_fraction: 0.0
+corrupt_boxes: independent  # a rectangle per frame (the authors' code); shared: one for both frames
 seed: ${seed}

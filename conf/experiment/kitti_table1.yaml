@@ -18,6 +18,9 @@ optim:
 data:
   corrupt_fraction: 0.5
   batch_size: 32
+ood:
+  ae:
+    share_dir: ${hydra:sweep.dir}/autoencoders   # one autoencoder per test sequence, shared by quat, 6D, A
 trainer:
   max_epochs: 50
   enable_progress_bar: false

@@ -5,14 +5,24 @@
 # The splits below name the sequences that scripts/make_demo_data.py writes (outdoor_01, indoor_01,
 # transition_01); for your own flights override data.splits with your sequence names and frame
 # ranges ([start, end), indices into cam0/data.csv; whole sequence: {seq: NAME}).
-# `python train.py experiment=mav_fig8 data.root=demo_data/euroc`
+# A multirun over rep=6D,A with ood=all: the figure's 6D, 6D + AE (q 1.0), A and A + DT (q 0.5, as
+# in Fig. 8); one autoencoder, trained on the outdoor frames, serves both representations.
+# `python train.py experiment=mav_fig8 data.root=demo_data/euroc`, then
+# `python scripts/ood_tables.py <sweep dir> --splits` (the table and fig8.png).
 defaults:
   - override /data: mav
   - override /model: cnn
+  - override /ood: all
+  - override /logger: csv
 
 task_name: mav_fig8
 optim:
   lr: 1.0e-4
+ood:
+  dt: {q: 0.5}
+  entropy: {q: 0.5}
+  ae:
+    share_dir: ${hydra:sweep.dir}/autoencoders
 data:
   splits:
     train:
@@ -31,3 +41,10 @@ data:
   val_split: test_outdoor
 trainer:
   max_epochs: 25
+  enable_progress_bar: false
+
+hydra:
+  mode: MULTIRUN
+  sweeper:
+    params:
+      rep: 6D,A

@@ -6,3 +6,4 @@ ckpt_path: null            # from `python train.py task=autoencoder ...`; null: 
 epochs: 10
 lr: 1.0e-3
 widths: [32, 64, 128, 256]
+share_dir: null            # keep on-demand autoencoders here and reuse them for the same training set

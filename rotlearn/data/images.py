@@ -175,6 +175,10 @@ class FrameStore:
                 h.update(f"{p}|missing\n".encode())
         return h.hexdigest()[:12]
 
+    def fingerprint(self) -> str:
+        """Identifies the frames this store serves: its name, frame shape, preprocessing and source files."""
+        return f"{self.name}|{'x'.join(map(str, self.preprocess.shape))}|{self._digest()}"
+
     @property
     def cached(self) -> bool:
         return self.cache_path is not None and self.cache_path.is_file()
@@ -266,14 +270,14 @@ class PairDataset(Dataset):
 
     Item ``k``: ``{"input": (2C, H, W) float32, "target": (3, 3), "corrupted": () bool}``; the input is
     the two frames stacked on the channel axis, scaled to [0, 1] and normalised ``(x - mean) / std``.
-    Where ``boxes[k]`` is set (``corrupted[k]``), the same rectangle of both frames is set to 0 (the
-    value 0 of the normalised input, as ``RandomErasing`` applied after normalisation).
+    Where ``corrupted[k]``, rectangle ``boxes[k, f]`` of frame ``f`` (0: first, 1: second) is set to 0
+    (the value 0 of the normalised input, as ``RandomErasing`` applied after normalisation).
 
     Args:
         stores: the frame stores the pairs refer to.
         index: (n, 3) int64 rows ``(store, i, j)``: input ``[frame i, frame j]``.
         targets: (n, 3, 3) rotation matrices.
-        corrupted: (n,) bool; boxes: (n, 4) ``[top, left, h, w]`` used where corrupted.
+        corrupted: (n,) bool; boxes: (n, 2, 4) ``[top, left, h, w]`` per frame, used where corrupted.
     """
 
     def __init__(self, stores: Sequence[FrameStore], index: torch.Tensor, targets: torch.Tensor,
@@ -284,13 +288,25 @@ class PairDataset(Dataset):
         self.targets = targets.float()
         n = len(self.index)
         self.corrupted = corrupted.bool() if corrupted is not None else torch.zeros(n, dtype=torch.bool)
-        self.boxes = boxes.long() if boxes is not None else torch.zeros(n, 4, dtype=torch.long)
+        self.boxes = boxes.long() if boxes is not None else torch.zeros(n, 2, 4, dtype=torch.long)
         if not (len(self.targets) == len(self.corrupted) == len(self.boxes) == n):
             raise ValueError("index, targets, corrupted and boxes must have the same length")
+        if self.boxes.shape[1:] != (2, 4):
+            raise ValueError(f"boxes must have shape (n, 2, 4) (a rectangle per frame), got {tuple(self.boxes.shape)}")
         self.mean, self.std = float(mean), float(std)
 
     def __len__(self) -> int:
         return len(self.index)
+
+    def fingerprint(self) -> str:
+        """A hash of what the dataset serves (frames, pairs, targets, normalisation, corruption)."""
+        h = hashlib.sha1()
+        for store in self.stores:
+            h.update(store.fingerprint().encode())
+        for t in (self.index, self.targets, self.corrupted, self.boxes):
+            h.update(t.contiguous().numpy().tobytes())
+        h.update(f"{self.mean}|{self.std}".encode())
+        return h.hexdigest()[:16]
 
     def with_corruption(self, corrupted: torch.Tensor, boxes: torch.Tensor) -> "PairDataset":
         """The same pairs with other corruption flags and rectangles."""
@@ -308,22 +324,35 @@ class PairDataset(Dataset):
         if self.mean != 0.0 or self.std != 1.0:
             x.sub_(self.mean).div_(self.std)
         if self.corrupted[k]:
-            top, left, h, w = (int(v) for v in self.boxes[k])
-            x[:, top:top + h, left:left + w] = 0.0
+            c = x.shape[0] // 2
+            for f in range(2):
+                top, left, h, w = (int(v) for v in self.boxes[k, f])
+                x[f * c:(f + 1) * c, top:top + h, left:left + w] = 0.0
         return {"input": x, "target": self.targets[k], "corrupted": self.corrupted[k]}
 
 
-def corruption_for(n: int, fraction: float, size: int, generator: torch.Generator) -> tuple[torch.Tensor, torch.Tensor]:
+#: ``data.corrupt_boxes``: a rectangle drawn for each frame of a pair (the authors' code applies
+#: ``RandomErasing`` to each image), or one rectangle erased from both frames.
+CORRUPT_BOXES = ("independent", "shared")
+
+
+def corruption_for(n: int, fraction: float, size: int, generator: torch.Generator,
+                   boxes: str = "independent") -> tuple[torch.Tensor, torch.Tensor]:
     """Flags and rectangles that corrupt the last ``round(fraction * n)`` of ``n`` samples.
 
-    Returns: ((n,) bool corrupted, (n, 4) boxes).
+    ``boxes``: ``"independent"`` draws a rectangle per frame, ``"shared"`` one per pair for both frames.
+    Returns: ((n,) bool corrupted, (n, 2, 4) boxes ``[top, left, h, w]`` per frame).
     """
+    if boxes not in CORRUPT_BOXES:
+        raise ValueError(f"data.corrupt_boxes must be one of {', '.join(CORRUPT_BOXES)}, got {boxes!r}")
     n_bad = int(round(fraction * n))
     corrupted = torch.zeros(n, dtype=torch.bool)
     if n_bad:
         corrupted[n - n_bad:] = True
-    boxes = random_erasing_boxes(n, size, size, generator)
-    return corrupted, boxes
+    drawn = random_erasing_boxes(2 * n, size, size, generator).view(n, 2, 4)
+    if boxes == "shared":
+        drawn = drawn[:, :1].expand(n, 2, 4).clone()
+    return corrupted, drawn
 
 
 # --------------------------------------------------------------------------------------------------
@@ -361,6 +390,11 @@ class ImagePairDataModule(RotationDataModule):
         self.setup()
         return self._loader(self._train, self.batch_size, shuffle=True)
 
+    def train_fingerprint(self) -> str:
+        """Identifies the training stream: the training pairs, the batch size and the shuffling seed."""
+        self.setup()
+        return f"{self._train.fingerprint()}-b{self.batch_size}-s{int(self.seed)}"
+
     def val_dataloader(self) -> DataLoader:
         self.setup()
         return self._loader(self._val, self.eval_batch_size, shuffle=False)
@@ -388,11 +422,12 @@ class ImagePairDataModule(RotationDataModule):
 
 
 def named_test_splits(name: str, clean: PairDataset, corrupt_fraction: float, size: int,
-                      generator: torch.Generator) -> dict[str, PairDataset]:
-    """``{name: clean}``, plus ``{name + "_corrupted": ...}`` when ``corrupt_fraction > 0``."""
+                      generator: torch.Generator, boxes: str = "independent") -> dict[str, PairDataset]:
+    """``{name: clean}``, plus ``{name + "_corrupted": ...}`` when ``corrupt_fraction > 0``
+    (rectangles per :func:`corruption_for`'s ``boxes``)."""
     out = {name: clean}
     if corrupt_fraction > 0:
-        corrupted, boxes = corruption_for(len(clean), corrupt_fraction, size, generator)
+        corrupted, boxes = corruption_for(len(clean), corrupt_fraction, size, generator, boxes)
         out[f"{name}_corrupted"] = clean.with_corruption(corrupted, boxes)
     return out
 

@@ -17,8 +17,9 @@ without ``test_seq``); validation and test pairs from ``test_seq`` (validation: 
 ``val_stride``-th test pair, clean; the paper reports the test sequence).
 
 Corruption (OOD study): with ``corrupt_fraction = f > 0`` the last ``round(f n)`` of the ``n`` test
-pairs have one random-erasing rectangle (value 0, area 0.25-0.5, aspect 0.33-3, the same rectangle on
-both frames) drawn from the seed. API:
+pairs are erased by random rectangles (value 0, area 0.25-0.5, aspect 0.33-3) drawn from the seed:
+with ``corrupt_boxes="independent"`` (default, as the authors' code, which applies ``RandomErasing``
+to each image) one rectangle per frame, with ``"shared"`` the same rectangle on both frames. API:
 
 - ``dm.test_dataloader()``: the test pairs, corrupted as configured; every batch has ``"corrupted"``.
 - ``dm.test_dataloaders()``: ``{"test": clean test pairs, "test_corrupted": the same pairs with the
@@ -44,6 +45,7 @@ import torch
 
 from rotlearn.data.base import DATAMODULES, check_choice, check_non_negative_int, check_positive_int, check_range, stream_generator
 from rotlearn.data.images import (
+    CORRUPT_BOXES,
     IMAGE_SUFFIXES,
     DataFormatError,
     FrameStore,
@@ -174,6 +176,7 @@ class KittiDataModule(ImagePairDataModule):
         batch_size, eval_batch_size, num_workers: loader settings.
         cache, cache_dir: frame cache on/off and its folder (``None``: see :func:`default_cache_dir`).
         corrupt_fraction: fraction of test pairs corrupted by random erasing, in [0, 1].
+        corrupt_boxes: ``independent`` (a rectangle per frame) or ``shared`` (one for both frames).
         val_stride: validation uses every ``val_stride``-th test pair.
         mean, std: input normalisation ``(x / 255 - mean) / std`` (paper: 0, 1, i.e. ``x / 255``); the
             random erasing of the corruption writes 0 after it, so ``mean`` is the erased value's
@@ -184,7 +187,8 @@ class KittiDataModule(ImagePairDataModule):
     def __init__(self, root: str | None = None, test_seq: str | int = "00", train_seqs: Sequence[str | int] | None = None,
                  camera: str = "image_2", image_size: int = 224, reverse_pairs: bool = True, batch_size: int = 32,
                  eval_batch_size: int = 64, num_workers: int = 0, cache: bool = True, cache_dir: str | None = None,
-                 corrupt_fraction: float = 0.0, val_stride: int = 1, mean: float = 0.0, std: float = 1.0, seed: int = 0):
+                 corrupt_fraction: float = 0.0, corrupt_boxes: str = "independent", val_stride: int = 1,
+                 mean: float = 0.0, std: float = 1.0, seed: int = 0):
         super().__init__()
         if root is None or str(root).strip() in ("", "???"):
             raise ValueError("data.root must be set to the KITTI odometry folder (the one holding sequences/ and poses/)")
@@ -213,6 +217,7 @@ class KittiDataModule(ImagePairDataModule):
         self.cache = bool(cache)
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir else default_cache_dir(self.root)
         self.corrupt_fraction = check_range("data.corrupt_fraction", corrupt_fraction, 0.0, 1.0)
+        self.corrupt_boxes = check_choice("data.corrupt_boxes", corrupt_boxes, CORRUPT_BOXES)
         self.val_stride = check_positive_int("data.val_stride", val_stride)
         self.mean = float(mean)
         self.std = check_range("data.std", std, 0.0, float("inf"), low_open=True)
@@ -262,7 +267,7 @@ class KittiDataModule(ImagePairDataModule):
         clean = PairDataset(stores, r, t, mean=self.mean, std=self.std)
         self._val = clean.subset(torch.arange(0, len(clean), self.val_stride))
         self._test_splits = named_test_splits("test", clean, self.corrupt_fraction, self.image_size,
-                                              stream_generator(self.seed, CORRUPT_STREAM))
+                                              stream_generator(self.seed, CORRUPT_STREAM), self.corrupt_boxes)
         self._primary_test = "test_corrupted" if self.corrupt_fraction > 0 else "test"
         log.info("KITTI: %d training pairs from %s, %d test pairs from %s (%d corrupted)", len(self._train),
                  ",".join(self.train_seqs), len(clean), self.test_seq, int(round(self.corrupt_fraction * len(clean))))

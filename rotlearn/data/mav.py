@@ -41,8 +41,9 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import torch
 
-from rotlearn.data.base import DATAMODULES, check_non_negative_int, check_positive_int, check_range, stream_generator
+from rotlearn.data.base import DATAMODULES, check_choice, check_non_negative_int, check_positive_int, check_range, stream_generator
 from rotlearn.data.images import (
+    CORRUPT_BOXES,
     DataFormatError,
     FrameStore,
     ImagePairDataModule,
@@ -188,7 +189,8 @@ class MavDataModule(ImagePairDataModule):
         use_extrinsic: apply cam0's ``T_BS`` (``R_wc = R_wb R_bs``); false: camera = body.
         image_size, resize, mean, std: preprocessing (crop size, shorter side before the crop, normalisation).
         reverse_pairs: also train on reversed pairs (target transposed).
-        batch_size, eval_batch_size, num_workers, cache, cache_dir, corrupt_fraction, seed: as KITTI.
+        batch_size, eval_batch_size, num_workers, cache, cache_dir, corrupt_fraction, corrupt_boxes, seed: as
+            KITTI.
     """
 
     def __init__(self, root: str | None = None, splits: Mapping[str, Sequence[Mapping[str, Any]]] | None = None,
@@ -197,7 +199,8 @@ class MavDataModule(ImagePairDataModule):
                  match_tolerance_ms: float = 30.0, use_extrinsic: bool = True, image_size: int = 224,
                  resize: int | None = None, mean: float = 0.45, std: float = 0.25, reverse_pairs: bool = False,
                  batch_size: int = 32, eval_batch_size: int = 64, num_workers: int = 0, cache: bool = True,
-                 cache_dir: str | None = None, corrupt_fraction: float = 0.0, seed: int = 0):
+                 cache_dir: str | None = None, corrupt_fraction: float = 0.0, corrupt_boxes: str = "independent",
+                 seed: int = 0):
         super().__init__()
         if root is None or str(root).strip() in ("", "???"):
             raise ValueError("data.root must be set to a folder of EuRoC-layout sequences (<seq>/mav0/cam0/data.csv)")
@@ -227,6 +230,7 @@ class MavDataModule(ImagePairDataModule):
         self.cache = bool(cache)
         self.cache_dir = Path(cache_dir).expanduser() if cache_dir else default_cache_dir(self.root)
         self.corrupt_fraction = check_range("data.corrupt_fraction", corrupt_fraction, 0.0, 1.0)
+        self.corrupt_boxes = check_choice("data.corrupt_boxes", corrupt_boxes, CORRUPT_BOXES)
         self.seed = int(seed)
         self.preprocess = Preprocess(self.image_size, grey=True, mode="resize_crop", resize=self.resize)
         self.input_shape = (2, self.image_size, self.image_size)
@@ -353,7 +357,8 @@ class MavDataModule(ImagePairDataModule):
         self._test_splits = {}
         for i, name in enumerate(self.test_split_list):
             self._test_splits.update(named_test_splits(name, datasets[name], self.corrupt_fraction, self.image_size,
-                                                       stream_generator(self.seed, CORRUPT_STREAM, i)))
+                                                       stream_generator(self.seed, CORRUPT_STREAM, i),
+                                                       self.corrupt_boxes))
         first = self.test_split_list[0]
         self._primary_test = f"{first}_corrupted" if self.corrupt_fraction > 0 else first
         log.info("MAV: %s", ", ".join(f"{k}: {v} pairs" for k, v in self.split_sizes.items()))

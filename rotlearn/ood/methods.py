@@ -8,11 +8,18 @@ itself; nothing else changes.
 """
 from __future__ import annotations
 
+import hashlib
+import logging
+import os
+import shutil
+from pathlib import Path
+
 import torch
 
 from rotlearn.registry import Registry
 
 OOD_METHODS: Registry["OODMethod"] = Registry("OOD method")
+log = logging.getLogger(__name__)
 
 
 class OODMethod:
@@ -78,15 +85,22 @@ class AutoencoderRejection(OODMethod):
         ckpt_path: a checkpoint of ``python train.py task=autoencoder ...``; if null, an autoencoder
             is trained on demand on the training pairs (``epochs``, ``lr``, ``widths``) and saved as
             ``<eval dir>/autoencoder.ckpt``.
+        epochs, lr, widths: the on-demand training.
+        share_dir: where on-demand autoencoders are kept and reused, as
+            ``autoencoder_<key>.ckpt`` with ``key`` a hash of the training stream (frames, pairs,
+            batch size, seed) and of ``epochs``, ``lr`` and ``widths``: a sweep's runs over
+            representations then train one autoencoder per training set instead of one each.
+            ``None``: every evaluation trains its own.
     """
 
     label = "AE"
 
     def __init__(self, ckpt_path: str | None = None, epochs: int = 10, lr: float = 1e-3,
-                 widths: tuple[int, ...] = (32, 64, 128, 256)):
+                 widths: tuple[int, ...] = (32, 64, 128, 256), share_dir: str | None = None):
         self.ckpt_path, self.epochs, self.lr, self.widths = ckpt_path, int(epochs), float(lr), tuple(widths)
         if self.epochs <= 0:
             raise ValueError(f"ood.epochs must be a positive integer, got {epochs!r}")
+        self.share_dir = Path(share_dir).expanduser() if share_dir else None
         self.autoencoder = None
 
     def check_compatible(self, module, datamodule) -> None:
@@ -94,8 +108,6 @@ class AutoencoderRejection(OODMethod):
             raise ValueError(f"ood=ae needs image data (input (C, H, W)); data={datamodule.name!r} gives "
                              f"input_shape {tuple(datamodule.input_shape)}")
         if self.ckpt_path is not None:
-            from pathlib import Path
-
             if not Path(self.ckpt_path).exists():
                 raise FileNotFoundError(f"ood.ckpt_path={self.ckpt_path!r} does not exist")
 
@@ -104,15 +116,31 @@ class AutoencoderRejection(OODMethod):
 
         from rotlearn.models.autoencoder import AutoencoderModule
 
-        if self.ckpt_path is not None:
-            self.autoencoder = AutoencoderModule.load_from_checkpoint(self.ckpt_path, map_location=module.device)
+        shared = self.shared_path(datamodule)
+        if self.ckpt_path is not None or (shared is not None and shared.is_file()):
+            path = self.ckpt_path if self.ckpt_path is not None else shared
+            if self.ckpt_path is None:
+                log.info("ood=ae: reusing the autoencoder trained on the same training set: %s", path)
+            self.autoencoder = AutoencoderModule.load_from_checkpoint(path, map_location=module.device)
         else:
             self.autoencoder = AutoencoderModule(tuple(datamodule.input_shape), self.widths, self.lr)
             trainer = L.Trainer(max_epochs=self.epochs, accelerator=module.device.type, devices=1, logger=False,
                                 enable_checkpointing=False, enable_model_summary=False, default_root_dir=str(out_dir))
             trainer.fit(self.autoencoder, train_dataloaders=datamodule.train_dataloader())
             trainer.save_checkpoint(f"{out_dir}/autoencoder.ckpt")
+            if shared is not None:  # written under a temporary name, so a parallel run never reads half a file
+                shared.parent.mkdir(parents=True, exist_ok=True)
+                tmp = shared.with_name(f"{shared.stem}.{os.getpid()}.partial")
+                shutil.copyfile(f"{out_dir}/autoencoder.ckpt", tmp)
+                os.replace(tmp, shared)
         self.autoencoder.to(module.device).eval()
+
+    def shared_path(self, datamodule) -> Path | None:
+        """``<share_dir>/autoencoder_<key>.ckpt`` for this training set and these options, or None."""
+        if self.share_dir is None or not hasattr(datamodule, "train_fingerprint"):
+            return None
+        spec = f"{datamodule.train_fingerprint()}|{tuple(datamodule.input_shape)}|{self.epochs}|{self.lr}|{self.widths}"
+        return self.share_dir / f"autoencoder_{hashlib.sha1(spec.encode()).hexdigest()[:16]}.ckpt"
 
     def score(self, module, batch, params):
         return self.autoencoder(batch["input"])

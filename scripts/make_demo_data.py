@@ -6,10 +6,15 @@ order per sequence so that every sequence sees every photograph in other arrange
 test sequences share the textures, as KITTI's sequences share a city): the mosaic is
 the view of a reference camera ``K_src`` with the world's orientation, and frame ``k`` with
 orientation ``R_wk`` (camera-to-world) is the homography ``x_src ~ K_src R_wk K^-1 x_k`` of that view
-(cv2.warpPerspective). The relative
-rotations are therefore exact. Orientations are a bounded random walk, mostly yaw (steps of
-``--yaw-step`` degrees std, default 8: larger than KITTI's few degrees, so that a small CPU model
-learns in minutes), small pitch and roll.
+(cv2.warpPerspective). The relative rotations are therefore exact. Orientations are a bounded random
+walk, mostly yaw, with small pitch and roll.
+
+KITTI: yaw steps of ``--yaw-step`` degrees std (default 2, near KITTI's), and a mosaic of
+``--grid`` 8 x 6 small tiles, so that every view holds about ten photographs and every sequence has
+the same image statistics (with 4 x 3 tiles a sequence sees about four photographs, and the
+sequences differ in contrast by 2x; the scale of A's dispersion follows the contrast, so a
+threshold fitted on the training sequences would not carry over to the test sequence). EuRoC:
+steps of ``--mav-yaw-step`` (default 8) over a 4 x 3 mosaic.
 
 Usage::
 
@@ -75,8 +80,9 @@ def load_images(folder: str | None) -> list[np.ndarray]:
 
 
 def mosaic(images: list[np.ndarray], rng: np.random.Generator, cols: int = 4, rows: int = 3,
-           tile: tuple[int, int] = (320, 240)) -> np.ndarray:
-    """``rows x cols`` tiles (each ``tile`` = (width, height)) of the images in a random order."""
+           size: tuple[int, int] = (1280, 720)) -> np.ndarray:
+    """A ``size`` = (width, height) scene of ``rows x cols`` tiles: the images in a random order, repeated."""
+    tile = (size[0] // cols, size[1] // rows)
     order = [int(i) for i in rng.permutation(len(images))]
     order = (order * (-(-rows * cols // len(order))))[:rows * cols]
     tiles = [cv2.resize(images[i], tile, interpolation=cv2.INTER_AREA) for i in order]
@@ -155,11 +161,14 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
 
 
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
-                width: int = 320, height: int = 120, yaw_step_deg: float = 8.0, flat_fraction: float = 0.0) -> None:
+                width: int = 320, height: int = 120, yaw_step_deg: float = 2.0, flat_fraction: float = 0.0,
+                grid: tuple[int, int] = (8, 6)) -> None:
+    """KITTI layout. ``grid`` = (cols, rows) of the mosaic: with small tiles every view holds several
+    photographs, so that all sequences have alike image statistics, as KITTI's city drives do."""
     (out / "poses").mkdir(parents=True, exist_ok=True)
     for s, seq in enumerate(KITTI_SEQUENCES):
         R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        frames = render(flatten_bands(mosaic(images, rng), flat_fraction), R_w, width, height)
+        frames = render(flatten_bands(mosaic(images, rng, *grid), flat_fraction), R_w, width, height)
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
             (seq_dir / cam).mkdir(parents=True, exist_ok=True)
@@ -269,20 +278,31 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="demo_data", help="output folder (gets kitti/ and euroc/)")
     p.add_argument("--images", default=None, help="folder of your own photographs (default: scikit-image's)")
-    p.add_argument("--frames", type=int, default=800, help="frames per KITTI sequence")
+    p.add_argument("--frames", type=int, default=1600, help="frames per KITTI sequence")
     p.add_argument("--mav-frames", type=int, default=600, help="frames per EuRoC sequence")
-    p.add_argument("--yaw-step", type=float, default=8.0, help="std of the yaw step between frames (degrees)")
+    p.add_argument("--yaw-step", type=float, default=2.0,
+                   help="KITTI: std of the yaw step between frames (degrees; KITTI's are mostly below 1-2)")
+    p.add_argument("--mav-yaw-step", type=float, default=8.0, help="EuRoC: std of the yaw step (degrees)")
+    p.add_argument("--grid", default="8x6",
+                   help="KITTI: the mosaic's COLSxROWS tiles (4x3: one photograph fills most of a view)")
     p.add_argument("--flat-fraction", type=float, default=0.0,
                    help="KITTI: fraction of the scene's rows (top and bottom bands) made textureless, in [0, 1)")
     p.add_argument("--seed", type=int, default=0)
     a = p.parse_args()
     if not 0.0 <= a.flat_fraction < 1.0:
         p.error(f"--flat-fraction must be in [0, 1), got {a.flat_fraction}")
-    rng = np.random.default_rng(a.seed)
+    try:
+        grid = tuple(int(v) for v in a.grid.lower().split("x"))
+        if len(grid) != 2 or min(grid) < 1:
+            raise ValueError
+    except ValueError:
+        p.error(f"--grid must be COLSxROWS with positive integers, e.g. 8x6, got {a.grid!r}")
     images = load_images(a.images)
     out = Path(a.out)
-    write_kitti(out / "kitti", images, a.frames, rng, yaw_step_deg=a.yaw_step, flat_fraction=a.flat_fraction)
-    write_euroc(out / "euroc", images, a.mav_frames, rng, yaw_step_deg=a.yaw_step)
+    # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is.
+    write_kitti(out / "kitti", images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
+                flat_fraction=a.flat_fraction, grid=grid)
+    write_euroc(out / "euroc", images, a.mav_frames, np.random.default_rng([a.seed, 1]), yaw_step_deg=a.mav_yaw_step)
 
 
 if __name__ == "__main__":

@@ -64,3 +64,20 @@ def test_flat_bands_make_the_top_and_bottom_of_the_scene_textureless():
     bad = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--flat-fraction", "1.0"], cwd=REPO,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode != 0 and "--flat-fraction must be in [0, 1)" in bad.stderr
+
+
+def test_mosaic_grid_repeats_every_photograph_in_small_tiles():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("make_demo_data", REPO / "scripts" / "make_demo_data.py")
+    demo = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(demo)
+    images = [np.full((30, 40, 3), 20 * k, dtype=np.uint8) for k in range(12)]  # photograph k: value 20 k
+    scene = demo.mosaic(images, np.random.default_rng(0), 8, 6)
+    assert scene.shape == (720, 1280, 3)
+    tiles = scene.reshape(6, 120, 8, 160, 3).transpose(0, 2, 1, 3, 4).reshape(48, -1)
+    assert (tiles == tiles[:, :1]).all()  # each tile is one photograph
+    assert sorted(np.bincount(tiles[:, 0] // 20, minlength=12).tolist()) == [4] * 12
+    bad = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--grid", "8by6"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode != 0 and "--grid must be COLSxROWS" in bad.stderr

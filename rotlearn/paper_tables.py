@@ -93,7 +93,7 @@ def split_table(runs: list[dict[str, Any]], splits: list[str]) -> tuple[str, lis
     rows = []
     for run in runs:
         rep = _get(run["_cfg"], "rep.name")
-        methods = sorted({k.split("/")[1] for k in run if k.count("/") == 2 and k.split("/")[0] == splits[0]
+        methods = sorted({k.split("/")[1] for k in run if k.count("/") == 2 and k.split("/")[0] in splits
                           and k.endswith("/kept_pct")})
         for method in [None, *methods]:
             label = rep if method is None else f"{rep} + {method.upper()}"
@@ -123,12 +123,20 @@ def belief_table(runs: list[dict[str, Any]]) -> tuple[str, list[list[Any]]]:
 
 
 def reported_splits(runs: list[dict[str, Any]]) -> list[str]:
-    """The test splits the runs report (``<split>/err_mean_deg`` keys other than val/train), in order."""
+    """The test splits the runs report, in order: the splits evaluated with ``<split>/corrupted_pct``
+    (every named split of the data module), else any ``<split>/err_mean_deg`` other than val/train.
+
+    The first rule leaves out Lightning's own ``test/...`` keys of a data module whose splits have
+    other names (MAV: ``test`` repeats ``test_outdoor``).
+    """
     names: list[str] = []
-    for run in runs:
-        for key in run:
-            split = key.split("/")[0]
-            if key.endswith("/err_mean_deg") and key.count("/") == 1 and split not in ("val", "train") \
-                    and split not in names:
-                names.append(split)
+    for suffix in ("/corrupted_pct", "/err_mean_deg"):
+        for run in runs:
+            for key in run:
+                split = key.split("/")[0]
+                if key.endswith(suffix) and key.count("/") == 1 and split not in ("val", "train") \
+                        and split not in names:
+                    names.append(split)
+        if names:
+            break
     return names

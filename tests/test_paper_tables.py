@@ -61,7 +61,8 @@ def test_table1_layout_beside_the_paper(tmp_path):
 def test_split_and_belief_tables(tmp_path):
     sweep = tmp_path / "mav"
     for i, loss in enumerate(("chordal", "bingham")):
-        m = {"rep": "A", "data": "mav", "seed": 0, "test_outdoor/err_mean_deg": 1.0 + i, "test_outdoor/corrupted_pct": 0.0,
+        m = {"rep": "A", "data": "mav", "seed": 0, "test/err_mean_deg": 1.0 + i,  # Lightning's alias of test_outdoor
+             "test_outdoor/err_mean_deg": 1.0 + i, "test_outdoor/corrupted_pct": 0.0,
              "test_indoor/err_mean_deg": 3.0, "test_indoor/corrupted_pct": 0.0,
              "test_outdoor/dt/err_mean_kept_deg": 0.5, "test_outdoor/dt/kept_pct": 75.0,
              "test_indoor/dt/err_mean_kept_deg": 1.5, "test_indoor/dt/kept_pct": 20.0,
@@ -73,9 +74,10 @@ def test_split_and_belief_tables(tmp_path):
     text = (sweep / "splits.md").read_text()
     assert "test_outdoor err (deg) | test_outdoor kept %" in text and "test_indoor err (deg)" in text
     assert "| A + DT | 0.50 | 75.0 | 1.50 | 20.0 |" in text
+    assert text.startswith("| model | test_outdoor err (deg) |")  # the alias is left out
     assert (sweep / "fig8.png").stat().st_size > 0
     proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--belief"], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     belief = (sweep / "belief.md").read_text()
-    assert "| mav | bingham | 0 | - | -2.000 | 0.100 | 0.900 | - | - |" in belief  # no split named test
+    assert "| mav | bingham | 0 | 2.000 | -2.000 | 0.100 | 0.900 | - | - |" in belief

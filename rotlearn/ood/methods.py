@@ -117,10 +117,11 @@ class AutoencoderRejection(OODMethod):
         from rotlearn.models.autoencoder import AutoencoderModule
 
         shared = self.shared_path(datamodule)
-        if self.ckpt_path is not None or (shared is not None and shared.is_file()):
-            path = self.ckpt_path if self.ckpt_path is not None else shared
-            if self.ckpt_path is None:
-                log.info("ood=ae: reusing the autoencoder trained on the same training set: %s", path)
+        path = self.ckpt_path
+        if path is None and shared is not None and shared.is_file():
+            log.info("ood=ae: reusing the autoencoder trained on the same training set: %s", shared)
+            path = shared
+        if path is not None:
             self.autoencoder = AutoencoderModule.load_from_checkpoint(path, map_location=module.device)
         else:
             self.autoencoder = AutoencoderModule(tuple(datamodule.input_shape), self.widths, self.lr)

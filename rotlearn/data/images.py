@@ -10,6 +10,7 @@ and renamed when complete, so an interrupted run leaves no half-filled cache beh
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import logging
 import os
@@ -23,7 +24,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, Dataset
 
-from rotlearn.data.base import RotationDataModule
+from rotlearn.data.base import RotationDataModule, check_choice
 
 log = logging.getLogger(__name__)
 
@@ -160,12 +161,14 @@ class FrameStore:
         self._array: np.ndarray | None = None
         self.cache_path: Path | None = None
         if self.cache_dir is not None:
-            self.cache_path = self.cache_dir / f"{name}_{'x'.join(map(str, preprocess.shape))}_{self._digest()}.npy"
+            self.cache_path = self.cache_dir / f"{name}_{'x'.join(map(str, preprocess.shape))}_{self.digest}.npy"
 
     def __len__(self) -> int:
         return len(self.paths)
 
-    def _digest(self) -> str:
+    @functools.cached_property
+    def digest(self) -> str:
+        """A hash of the preprocessing and of every source file's path, size and modification time."""
         h = hashlib.sha1(self.preprocess.spec().encode())
         for p in self.paths:
             try:
@@ -177,7 +180,7 @@ class FrameStore:
 
     def fingerprint(self) -> str:
         """Identifies the frames this store serves: its name, frame shape, preprocessing and source files."""
-        return f"{self.name}|{'x'.join(map(str, self.preprocess.shape))}|{self._digest()}"
+        return f"{self.name}|{'x'.join(map(str, self.preprocess.shape))}|{self.digest}"
 
     @property
     def cached(self) -> bool:
@@ -343,8 +346,7 @@ def corruption_for(n: int, fraction: float, size: int, generator: torch.Generato
     ``boxes``: ``"independent"`` draws a rectangle per frame, ``"shared"`` one per pair for both frames.
     Returns: ((n,) bool corrupted, (n, 2, 4) boxes ``[top, left, h, w]`` per frame).
     """
-    if boxes not in CORRUPT_BOXES:
-        raise ValueError(f"data.corrupt_boxes must be one of {', '.join(CORRUPT_BOXES)}, got {boxes!r}")
+    check_choice("data.corrupt_boxes", boxes, CORRUPT_BOXES)
     n_bad = int(round(fraction * n))
     corrupted = torch.zeros(n, dtype=torch.bool)
     if n_bad:

@@ -6,7 +6,11 @@ STAMP := $(VENV)/.installed-stamp
 
 .PHONY: install train test test-slow test-all bench clean
 
+# The environment takes about 6 GB (torch's CUDA build): fail before pip does, with the reason.
 $(STAMP): pyproject.toml
+	@free_kb=$$(df -Pk . | awk 'NR == 2 {print $$4}'); if [ "$$free_kb" -lt 6815744 ]; then \
+	  echo "make install: .venv needs about 6.5 GB of free disk, $$((free_kb / 1024)) MB left on $$(df -P . | awk 'NR == 2 {print $$6}')" >&2; \
+	  exit 1; fi
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test,sweep,demo]'

@@ -13,8 +13,10 @@ KITTI: yaw steps of ``--yaw-step`` degrees std (default 2, near KITTI's), and a 
 ``--grid`` 8 x 6 small tiles, so that every view holds about ten photographs and every sequence has
 the same image statistics (with 4 x 3 tiles a sequence sees about four photographs, and the
 sequences differ in contrast by 2x; the scale of A's dispersion follows the contrast, so a
-threshold fitted on the training sequences would not carry over to the test sequence). EuRoC:
-steps of ``--mav-yaw-step`` (default 8) over a 4 x 3 mosaic.
+threshold fitted on the training sequences would not carry over to the test sequence). Every KITTI
+tile also gets the same grey mean and contrast (``--exposure``, as a camera's auto exposure), which
+halves the spread of contrast between the sequences. EuRoC: steps of ``--mav-yaw-step`` (default 8)
+over a 4 x 3 mosaic of the photographs as they are.
 
 Usage::
 
@@ -40,8 +42,11 @@ import cv2
 import numpy as np
 
 # Photographs that ship inside the scikit-image wheel (skimage/data/), read from disk: nothing is downloaded.
-SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ihc.png", "hubble_deep_field.jpg",
-                 "camera.png", "grass.png", "gravel.png", "brick.png", "moon.png", "coins.png")
+# Its pure fine-grained textures (grass, gravel, brick, hubble_deep_field) are left out: at 64 px they are
+# noise-like, and the network is least certain where they are in view, so a sequence's dispersion
+# depended on where they lay in its mosaic.
+SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ihc.png", "camera.png", "moon.png",
+                 "coins.png")
 KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
 EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
 # A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
@@ -79,13 +84,24 @@ def load_images(folder: str | None) -> list[np.ndarray]:
     return images
 
 
+def expose(tile: np.ndarray, mean: float, std: float) -> np.ndarray:
+    """``tile`` (RGB uint8) with its grey mean and std set to ``mean`` and ``std`` (one gain and offset
+    for all channels, as a camera's auto exposure), clipped to [0, 255]."""
+    grey = cv2.cvtColor(tile, cv2.COLOR_RGB2GRAY).astype(np.float32)
+    gain = std / max(float(grey.std()), 1.0)
+    return np.clip((tile.astype(np.float32) - grey.mean()) * gain + mean, 0, 255).astype(np.uint8)
+
+
 def mosaic(images: list[np.ndarray], rng: np.random.Generator, cols: int = 4, rows: int = 3,
-           size: tuple[int, int] = (1280, 720)) -> np.ndarray:
-    """A ``size`` = (width, height) scene of ``rows x cols`` tiles: the images in a random order, repeated."""
+           size: tuple[int, int] = (1280, 720), exposure: tuple[float, float] | None = None) -> np.ndarray:
+    """A ``size`` = (width, height) scene of ``rows x cols`` tiles: the images in a random order, repeated.
+    ``exposure`` = (mean, std): every tile's grey level statistics (None: the photographs' own)."""
     tile = (size[0] // cols, size[1] // rows)
     order = [int(i) for i in rng.permutation(len(images))]
     order = (order * (-(-rows * cols // len(order))))[:rows * cols]
     tiles = [cv2.resize(images[i], tile, interpolation=cv2.INTER_AREA) for i in order]
+    if exposure is not None:
+        tiles = [expose(t, *exposure) for t in tiles]
     return np.concatenate([np.concatenate(tiles[r * cols:(r + 1) * cols], 1) for r in range(rows)], 0)
 
 
@@ -162,13 +178,13 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
 
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
                 width: int = 320, height: int = 120, yaw_step_deg: float = 2.0, flat_fraction: float = 0.0,
-                grid: tuple[int, int] = (8, 6)) -> None:
+                grid: tuple[int, int] = (8, 6), exposure: tuple[float, float] | None = (110.0, 55.0)) -> None:
     """KITTI layout. ``grid`` = (cols, rows) of the mosaic: with small tiles every view holds several
     photographs, so that all sequences have alike image statistics, as KITTI's city drives do."""
     (out / "poses").mkdir(parents=True, exist_ok=True)
     for s, seq in enumerate(KITTI_SEQUENCES):
         R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        frames = render(flatten_bands(mosaic(images, rng, *grid), flat_fraction), R_w, width, height)
+        frames = render(flatten_bands(mosaic(images, rng, *grid, exposure=exposure), flat_fraction), R_w, width, height)
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
             (seq_dir / cam).mkdir(parents=True, exist_ok=True)
@@ -285,6 +301,9 @@ def main() -> None:
     p.add_argument("--mav-yaw-step", type=float, default=8.0, help="EuRoC: std of the yaw step (degrees)")
     p.add_argument("--grid", default="8x6",
                    help="KITTI: the mosaic's COLSxROWS tiles (4x3: one photograph fills most of a view)")
+    p.add_argument("--exposure", default="110,55",
+                   help="KITTI: MEAN,STD grey level of every mosaic tile (a camera's auto exposure), or 'none' "
+                        "for the photographs' own")
     p.add_argument("--flat-fraction", type=float, default=0.0,
                    help="KITTI: fraction of the scene's rows (top and bottom bands) made textureless, in [0, 1)")
     p.add_argument("--seed", type=int, default=0)
@@ -297,11 +316,17 @@ def main() -> None:
             raise ValueError
     except ValueError:
         p.error(f"--grid must be COLSxROWS with positive integers, e.g. 8x6, got {a.grid!r}")
+    try:
+        exposure = None if a.exposure.lower() == "none" else tuple(float(v) for v in a.exposure.split(","))
+        if exposure is not None and (len(exposure) != 2 or not 0 < exposure[0] < 255 or exposure[1] <= 0):
+            raise ValueError
+    except ValueError:
+        p.error(f"--exposure must be MEAN,STD with 0 < MEAN < 255 and STD > 0, or 'none', got {a.exposure!r}")
     images = load_images(a.images)
     out = Path(a.out)
     # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is.
     write_kitti(out / "kitti", images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
-                flat_fraction=a.flat_fraction, grid=grid)
+                flat_fraction=a.flat_fraction, grid=grid, exposure=exposure)
     write_euroc(out / "euroc", images, a.mav_frames, np.random.default_rng([a.seed, 1]), yaw_step_deg=a.mav_yaw_step)
 
 

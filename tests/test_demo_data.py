@@ -1,14 +1,25 @@
 """scripts/make_demo_data.py: the KITTI and EuRoC layouts it writes load, with exact targets."""
+import importlib.util
 import subprocess
 import sys
 
 import cv2
 import numpy as np
+import pytest
 import torch
 
 from conftest import REPO
 from rotlearn.data import build_datamodule
 from rotlearn.so3 import angular_distance_deg
+
+
+@pytest.fixture(scope="module")
+def demo():
+    """scripts/make_demo_data.py as a module."""
+    spec = importlib.util.spec_from_file_location("make_demo_data", REPO / "scripts" / "make_demo_data.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def test_demo_layouts_load_and_frames_follow_the_rotations(tmp_path):
@@ -49,12 +60,7 @@ def test_demo_layouts_load_and_frames_follow_the_rotations(tmp_path):
     assert all(torch.isfinite(b["target"]).all() for b in mav.test_dataloader())
 
 
-def test_flat_bands_make_the_top_and_bottom_of_the_scene_textureless():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("make_demo_data", REPO / "scripts" / "make_demo_data.py")
-    demo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(demo)
+def test_flat_bands_make_the_top_and_bottom_of_the_scene_textureless(demo):
     scene = np.random.default_rng(0).integers(0, 256, (100, 60, 3), dtype=np.uint8)
     out = demo.flatten_bands(scene, 0.6)
     assert out.shape == scene.shape and out.dtype == np.uint8
@@ -66,12 +72,7 @@ def test_flat_bands_make_the_top_and_bottom_of_the_scene_textureless():
     assert bad.returncode != 0 and "--flat-fraction must be in [0, 1)" in bad.stderr
 
 
-def test_mosaic_grid_repeats_every_photograph_in_small_tiles():
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("make_demo_data", REPO / "scripts" / "make_demo_data.py")
-    demo = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(demo)
+def test_mosaic_grid_repeats_every_photograph_in_small_tiles(demo):
     images = [np.full((30, 40, 3), 20 * k, dtype=np.uint8) for k in range(12)]  # photograph k: value 20 k
     scene = demo.mosaic(images, np.random.default_rng(0), 8, 6)
     assert scene.shape == (720, 1280, 3)
@@ -81,3 +82,21 @@ def test_mosaic_grid_repeats_every_photograph_in_small_tiles():
     bad = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--grid", "8by6"], cwd=REPO,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode != 0 and "--grid must be COLSxROWS" in bad.stderr
+
+
+def test_exposure_gives_every_tile_the_same_grey_mean_and_contrast(demo):
+    rng = np.random.default_rng(1)
+    texture = np.repeat(rng.standard_normal((30, 40, 1)), 3, axis=2)
+    dull = (100 + 10 * texture).clip(0, 255).astype(np.uint8)  # low contrast
+    dark = (40 + 25 * texture).clip(0, 255).astype(np.uint8)
+    for tile in (dull, dark):
+        grey = cv2.cvtColor(demo.expose(tile, 110.0, 55.0), cv2.COLOR_RGB2GRAY).astype(float)
+        assert abs(grey.mean() - 110) < 3 and abs(grey.std() - 55) < 3
+    flat = np.full((30, 40, 3), 7, dtype=np.uint8)
+    assert (demo.expose(flat, 110.0, 55.0) == 110).all()  # no texture to stretch: only the level moves
+    scene = demo.mosaic([dull, dark], np.random.default_rng(0), 4, 3, exposure=(110.0, 55.0))
+    tiles = scene.reshape(3, 240, 4, 320, 3).transpose(0, 2, 1, 3, 4).reshape(12, -1)
+    assert np.abs(tiles.mean(1) - 110).max() < 3
+    bad = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--exposure", "110"], cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode != 0 and "--exposure must be MEAN,STD" in bad.stderr

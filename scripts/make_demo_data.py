@@ -15,8 +15,9 @@ the same image statistics (with 4 x 3 tiles a sequence sees about four photograp
 sequences differ in contrast by 2x; the scale of A's dispersion follows the contrast, so a
 threshold fitted on the training sequences would not carry over to the test sequence). Every KITTI
 tile also gets the same grey mean and contrast (``--exposure``, as a camera's auto exposure), which
-halves the spread of contrast between the sequences. EuRoC: steps of ``--mav-yaw-step`` (default 8)
-over a 4 x 3 mosaic of the photographs as they are.
+halves the spread of contrast between the sequences, and the KITTI mosaics leave out scikit-image's
+four pure textures (``FINE_TEXTURES``). EuRoC: steps of ``--mav-yaw-step`` (default 8) over a 4 x 3
+mosaic of all twelve photographs as they are (the flights are meant to differ).
 
 Usage::
 
@@ -42,11 +43,11 @@ import cv2
 import numpy as np
 
 # Photographs that ship inside the scikit-image wheel (skimage/data/), read from disk: nothing is downloaded.
-# Its pure fine-grained textures (grass, gravel, brick, hubble_deep_field) are left out: at 64 px they are
-# noise-like, and the network is least certain where they are in view, so a sequence's dispersion
-# depended on where they lay in its mosaic.
-SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ihc.png", "camera.png", "moon.png",
-                 "coins.png")
+SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ihc.png", "hubble_deep_field.jpg",
+                 "camera.png", "grass.png", "gravel.png", "brick.png", "moon.png", "coins.png")
+# Left out of the KITTI mosaics: at 64 px these pure textures are noise-like, and the network is least
+# certain where they are in view, so a sequence's dispersion depended on where they lay in its mosaic.
+FINE_TEXTURES = ("hubble_deep_field.jpg", "grass.png", "gravel.png", "brick.png")
 KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
 EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
 # A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
@@ -56,8 +57,9 @@ T_BS = np.array([[0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401
                  [0.0, 0.0, 0.0, 1.0]])
 
 
-def load_images(folder: str | None) -> list[np.ndarray]:
-    """RGB uint8 source images: every image in ``folder``, or scikit-image's sample photographs."""
+def load_images(folder: str | None, leave_out: tuple[str, ...] = ()) -> list[np.ndarray]:
+    """RGB uint8 source images: every image in ``folder``, or scikit-image's sample photographs but
+    those named in ``leave_out``."""
     images = []
     if folder:
         for p in sorted(Path(folder).iterdir()):
@@ -76,7 +78,7 @@ def load_images(folder: str | None) -> list[np.ndarray]:
         raise SystemExit("the default photographs come with scikit-image: pip install -e '.[demo]' "
                          "(or pass --images DIR)") from None
     folder = Path(skimage.__file__).parent / "data"
-    for name in SAMPLE_IMAGES:
+    for name in (n for n in SAMPLE_IMAGES if n not in leave_out):
         img = cv2.imread(str(folder / name), cv2.IMREAD_COLOR)
         if img is None:
             raise SystemExit(f"scikit-image sample photograph {folder / name} not found or unreadable")
@@ -322,12 +324,12 @@ def main() -> None:
             raise ValueError
     except ValueError:
         p.error(f"--exposure must be MEAN,STD with 0 < MEAN < 255 and STD > 0, or 'none', got {a.exposure!r}")
-    images = load_images(a.images)
+    kitti_images, euroc_images = load_images(a.images, leave_out=FINE_TEXTURES), load_images(a.images)
     out = Path(a.out)
     # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is.
-    write_kitti(out / "kitti", images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
+    write_kitti(out / "kitti", kitti_images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
                 flat_fraction=a.flat_fraction, grid=grid, exposure=exposure)
-    write_euroc(out / "euroc", images, a.mav_frames, np.random.default_rng([a.seed, 1]), yaw_step_deg=a.mav_yaw_step)
+    write_euroc(out / "euroc", euroc_images, a.mav_frames, np.random.default_rng([a.seed, 1]), yaw_step_deg=a.mav_yaw_step)
 
 
 if __name__ == "__main__":

@@ -100,3 +100,11 @@ def test_exposure_gives_every_tile_the_same_grey_mean_and_contrast(demo):
     bad = subprocess.run([sys.executable, "scripts/make_demo_data.py", "--exposure", "110"], cwd=REPO,
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode != 0 and "--exposure must be MEAN,STD" in bad.stderr
+
+
+def test_kitti_mosaics_leave_out_the_pure_textures(demo):
+    everything = demo.load_images(None)
+    scenes = demo.load_images(None, leave_out=demo.FINE_TEXTURES)
+    assert len(everything) == len(demo.SAMPLE_IMAGES) == 12 and len(scenes) == 8
+    kept = [n for n in demo.SAMPLE_IMAGES if n not in demo.FINE_TEXTURES]
+    assert all(np.array_equal(a, everything[demo.SAMPLE_IMAGES.index(n)]) for a, n in zip(scenes, kept))

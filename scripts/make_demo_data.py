@@ -48,6 +48,7 @@ SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ih
 # Left out of the KITTI mosaics: at 64 px these pure textures are noise-like, and the network is least
 # certain where they are in view, so a sequence's dispersion depended on where they lay in its mosaic.
 FINE_TEXTURES = ("hubble_deep_field.jpg", "grass.png", "gravel.png", "brick.png")
+KITTI_EXPOSURE = (110.0, 55.0)  # grey mean and std of every KITTI mosaic tile (--exposure)
 KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
 EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
 # A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
@@ -180,7 +181,7 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
 
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
                 width: int = 320, height: int = 120, yaw_step_deg: float = 2.0, flat_fraction: float = 0.0,
-                grid: tuple[int, int] = (8, 6), exposure: tuple[float, float] | None = (110.0, 55.0)) -> None:
+                grid: tuple[int, int] = (8, 6), exposure: tuple[float, float] | None = KITTI_EXPOSURE) -> None:
     """KITTI layout. ``grid`` = (cols, rows) of the mosaic: with small tiles every view holds several
     photographs, so that all sequences have alike image statistics, as KITTI's city drives do."""
     (out / "poses").mkdir(parents=True, exist_ok=True)
@@ -303,7 +304,7 @@ def main() -> None:
     p.add_argument("--mav-yaw-step", type=float, default=8.0, help="EuRoC: std of the yaw step (degrees)")
     p.add_argument("--grid", default="8x6",
                    help="KITTI: the mosaic's COLSxROWS tiles (4x3: one photograph fills most of a view)")
-    p.add_argument("--exposure", default="110,55",
+    p.add_argument("--exposure", default=",".join(f"{v:g}" for v in KITTI_EXPOSURE),
                    help="KITTI: MEAN,STD grey level of every mosaic tile (a camera's auto exposure), or 'none' "
                         "for the photographs' own")
     p.add_argument("--flat-fraction", type=float, default=0.0,

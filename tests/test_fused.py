@@ -25,7 +25,8 @@ def test_linear_max_pool_matches_linear_then_max(dtype, tol, shape):
     G = torch.randn(B, C_out, generator=gen, dtype=dtype)
     y, g = _grads(linear_max_pool, (x, W, b), G)
     y0, g0 = _grads(lambda x, W, b: torch.nn.functional.linear(x, W, b).max(1).values, (x, W, b), G)
-    assert torch.equal(y, y0)  # bias after the max: the same value in floating point
+    # the fused product sums in another order than F.linear: equal up to rounding
+    assert (y - y0).abs().max() <= tol * (1 + y0.abs().max())
     for a, c in zip(g, g0):
         assert (a - c).abs().max() <= tol * (1 + c.abs().max())
 
@@ -35,7 +36,7 @@ def test_linear_max_pool_without_bias_and_partial_grads():
     x = torch.randn(4, 9, 3, generator=gen, dtype=torch.float64)
     W = torch.randn(5, 3, generator=gen, dtype=torch.float64, requires_grad=True)
     y = linear_max_pool(x, W)  # x needs no gradient
-    assert torch.equal(y, (x @ W.T).max(1).values)
+    assert torch.allclose(y, (x @ W.T).max(1).values, rtol=0, atol=1e-12)
     (gw,) = torch.autograd.grad(y.sum(), W)
     W0 = W.detach().clone().requires_grad_()
     (gw0,) = torch.autograd.grad((x @ W0.T).max(1).values.sum(), W0)

@@ -3,12 +3,15 @@
 ``linear_max_pool(x, W, b) = max_n (x_n W^T + b) = max_n (x_n W^T) + b`` for ``x`` (B, N, C_in),
 ``W`` (C_out, C_in), ``b`` (C_out,) -> (B, C_out). The two forms are equal in floating point too
 (rounding is monotone, so adding ``b`` after the max gives the same value), so this is the same
-function as ``nn.Linear`` followed by ``max(dim=1)``, with the same gradient up to summation order.
+function as ``nn.Linear`` followed by ``max(dim=1)``, value and gradient equal up to the summation
+order of the matrix products.
 
 Why it is faster: the unfused pair writes and reads the (B, N, C_out) activations (40 MB for the
 Wahba batch, 100 x 100 points x 1024 channels) and its backward multiplies a (B N, C_out) gradient
 that is zero except at the B x C_out argmax entries with dense matrices. Here the forward runs in
-chunks of a few samples (the activations of one chunk stay in cache) and keeps only the argmax
+chunks of a few samples (the activations of one chunk stay in cache, laid out (c, C_out, N) so that
+the max reduces over the contiguous dimension: reducing over the middle dimension of (c, N, C_out)
+made a 1,300-point ShapeNet cloud ~3x slower per point than a 100-point one) and keeps only the argmax
 indices; the backward uses that sparsity: with ``k[b, c]`` the argmax point of channel ``c`` in
 sample ``b`` and ``g`` (B, C_out) the output gradient,
 
@@ -47,8 +50,11 @@ class _LinearMaxPool(torch.autograd.Function):
         index = torch.empty(B, C, dtype=torch.long, device=x.device)
         step = max(1, CHUNK_POINTS // N) if x.device.type == "cpu" else B
         for s in range(0, B, step):
-            y = (x[s:s + step].reshape(-1, C_in) @ weight.T).view(-1, N, C)  # (c, N, C_out) in cache
-            torch.max(y, 1, out=(values[s:s + step], index[s:s + step]))
+            # (c, C_out, N) in cache: the reduction runs over the contiguous last dimension (reducing over
+            # the middle one of (c, N, C_out) is ~10x slower for one sample of 1,300 points)
+            xs = x[s:s + step]
+            y = torch.bmm(weight.expand(len(xs), -1, -1), xs.transpose(1, 2))
+            torch.max(y, 2, out=(values[s:s + step], index[s:s + step]))
         ctx.save_for_backward(x, weight, index)
         ctx.has_bias = bias is not None
         return values + bias if bias is not None else values

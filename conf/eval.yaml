@@ -13,6 +13,7 @@ ckpt_path: ???
 device: auto               # auto | cpu | cuda
 seed: 0
 plots: true
+calibrate: none            # none | temperature: fit the belief's concentration scale on the validation split
 
 hydra:
   run:

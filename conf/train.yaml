@@ -39,5 +39,8 @@ ckpt_path: null
 nonfinite: error
 # Evaluate the final model on the test set after training.
 test: true
+# Post-hoc calibration of a belief (rep=A|fisher) in the evaluation after training: none | temperature
+# (one concentration scale fitted by maximum likelihood on the validation split; docs/belief.md).
+calibrate: none
 # Metric that train.py returns to a sweeper (e.g. Optuna).
 optimized_metric: val/err_mean_deg

@@ -39,7 +39,11 @@ RISK_COVERAGE_FILE = "risk_coverage.csv"
 TEST_SPLIT = "test"
 CORRUPTED_SUFFIX = "_corrupted"
 #: Statistics of the per-sample angular error, in degrees, written for every evaluated split.
-ERROR_STATS = ("err_mean_deg", "err_median_deg", "err_p10_deg", "err_p90_deg")
+ERROR_STATS = ("err_mean_deg", "err_median_deg", "err_p10_deg", "err_p90_deg", "acc5_pct", "acc15_pct", "acc30_pct")
+#: The prefix of the metrics of the temperature-calibrated belief, ``<split>/calibrated/<metric>``.
+CALIBRATED = "calibrated"
+#: The fitted concentration scale of ``calibrate=temperature``.
+CALIBRATION_SCALE_KEY = "calibration/scale"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -171,6 +175,11 @@ def ood_key(split: str, method: str, metric: str, q: float | None = None) -> str
     return f"{split}/{method}/{metric}" if q is None else f"{split}/{method}@q{q:g}/{metric}"
 
 
+def calibrated_key(split: str, metric: str) -> str:
+    """``<split>/calibrated/<metric>``: a belief metric after temperature calibration."""
+    return f"{split}/{CALIBRATED}/{metric}"
+
+
 def ood_fit_key(method: str, what: str) -> str:
     """``ood/<method>/<what>``: the fitted ``q`` and ``threshold`` of a method."""
     return f"ood/{method}/{what}"
@@ -178,20 +187,26 @@ def ood_fit_key(method: str, what: str) -> str:
 
 @dataclass(frozen=True)
 class MetricKey:
-    """A parsed metrics.json key: ``split``, the OOD ``method`` and quantile ``q`` if any, and ``metric``."""
+    """A parsed metrics.json key: ``split``, the OOD ``method`` and quantile ``q`` if any, and ``metric``;
+    ``calibrated`` for the metrics of the temperature-calibrated belief."""
 
     split: str
     metric: str
     method: str | None = None
     q: float | None = None
+    calibrated: bool = False
 
 
 def parse_key(key: str) -> MetricKey | None:
     """Parse a ``<split>/...`` key of metrics.json; None for keys outside the schema (``rep``, ``ood/...``)."""
     parts = key.split("/")
-    if len(parts) == 2 and parts[0] != "ood":
+    if parts[0] in ("ood", "calibration"):
+        return None
+    if len(parts) == 2:
         return MetricKey(parts[0], parts[1])
-    if len(parts) == 3 and parts[0] != "ood":
+    if len(parts) == 3 and parts[1] == CALIBRATED:
+        return MetricKey(parts[0], parts[2], calibrated=True)
+    if len(parts) == 3:
         method, _, q = parts[1].partition("@q")
         try:
             return MetricKey(parts[0], parts[2], method, float(q) if q else None)

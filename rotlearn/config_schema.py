@@ -48,8 +48,10 @@ class SyntheticConfig:
     n_val: int = 100                  # problems in the fixed validation set
     n_test: int = 100                 # problems in the fixed test set (paper: 100)
     eval_batch_size: int = 100        # batch size of validation and test
-    corrupt_fraction: float = 0.0     # OOD study: fraction of test problems redrawn with corrupt_sigma
-    corrupt_sigma: float = 0.2        # noise std of the corrupted problems (> 0)
+    corrupt_fraction: float = 0.0     # OOD study: the last fraction of test problems, corrupted (test_corrupted)
+    corrupt_sigma: float = 0.2        # corruption sigma: the problems redrawn with this noise std (> 0)
+    corruption: Any = "sigma"         # sigma, or a point corruption (noise, outliers, dropout, partial); a list cycles
+    severity: int = 3                 # 1 mild ... 5 strong (docs/datasets.md); sigma ignores it
     seed: int = 0                     # every stream is derived from it
 
 
@@ -63,14 +65,20 @@ class ShapeNetConfig:
     rotations_per_batch: int = 10     # one random training cloud rotated by this many rotations Exp(a), a ~ N(0, I)
     batches_per_epoch: int = 200      # training batches per epoch
     test_rotations: int = 100         # per held-out cloud
-    val_rotations: int = 10           # validation: this many rotations of each of the first n_val_clouds held-out clouds
-    n_val_clouds: Optional[int] = 50  # null: all held-out clouds
+    val_rotations: int = 10           # validation: this many rotations of each of n_val_clouds clouds
+    n_val_clouds: Optional[int] = 50  # null: all clouds of the validation source
+    val_source: str = "train"         # train: the last n_val_clouds training clouds (at most a tenth), held out from training (for
+    #                                   choosing settings); test: the first held-out test clouds (the paper's
+    #                                   per-epoch test curve, all training clouds trained on; never choose on it)
     eval_batch_size: int = 50         # most rotations (of one cloud) per validation/test batch
     mesh_points: int = 2500           # meshes only: surface samples per mesh (cached)
     normalize_meshes: bool = True     # single mesh files: centre, unit bounding-box diagonal
     test_fraction: float = 0.15       # meshes only: held-out fraction (split by a hash of the path)
     cache: bool = True                # cache parsed clouds and mesh samples
     cache_dir: Optional[str] = None   # null: <root>/.rotlearn_cache (or ~/.cache/rotlearn/... if root is read-only)
+    corrupt_fraction: float = 0.0     # shift study: the last fraction of each cloud's test rotations corrupted (test_corrupted)
+    corruption: Any = "noise"         # noise, outliers, dropout, partial; a list cycles over the corrupted samples
+    severity: int = 3                 # 1 mild ... 5 strong (docs/datasets.md)
     seed: int = 0                     # seeds every stream
 
 
@@ -90,8 +98,10 @@ class ImageDataConfig:
     num_workers: int = 0              # DataLoader worker processes
     cache: bool = True                # decode the frames once into a memory-mapped .npy per sequence
     cache_dir: Optional[str] = None   # null: <root>/.rotlearn_cache (or ~/.cache/rotlearn/... if root is read-only)
-    corrupt_fraction: float = 0.0     # OOD study: random erasing on this last fraction of each test split's pairs
-    corrupt_boxes: str = "independent"  # a rectangle per frame (the authors' code); shared: one for both frames
+    corrupt_fraction: float = 0.0     # OOD study: corrupt this last fraction of each test split's pairs
+    corrupt_boxes: str = "independent"  # erase: a rectangle per frame (the authors' code); shared: one for both frames
+    corruption: Any = "erase"         # erase, noise, blur, brightness, contrast, jpeg, occlusion, swap; a list cycles
+    severity: int = 3                 # 1 mild ... 5 strong (docs/datasets.md); erase at 3 is the paper's
     seed: int = 0                     # seeds the shuffling and the corruption
 
 
@@ -160,6 +170,31 @@ class AeOptions:
 
 
 @dataclass
+class DtBandOptions:
+    """Two-sided DT: keep samples whose tr(Lambda) lies in the central q-band of the training set's."""
+
+    q: Any = 0.75                     # as dt's: the band [(1-q)/2, (1+q)/2]-quantiles of the training dispersions
+
+
+@dataclass
+class EnsembleOptions:
+    """Deep ensemble: the spread (deg) of the members' rotations around their chordal mean."""
+
+    q: Any = 0.75                     # as dt's
+    members: Optional[List[str]] = None  # checkpoints of the other members (the evaluated model is always one)
+    sweep_dir: Optional[str] = None   # or a multirun directory: checkpoints/last.ckpt of each finished run
+
+
+@dataclass
+class McDropoutOptions:
+    """MC dropout: the spread (deg) of `passes` stochastic forward passes, dropout on at test time."""
+
+    q: Any = 0.75                     # as dt's
+    passes: int = 10                  # stochastic passes per sample, >= 2
+    seed: int = 0                     # seeds the dropout masks (per batch): the evaluation is deterministic
+
+
+@dataclass
 class _Named:
     name: str = MISSING
 
@@ -181,6 +216,21 @@ class AeConfig(AeOptions, _Named):
 
 
 @dataclass
+class DtBandConfig(DtBandOptions, _Named):
+    name: str = "dt_band"
+
+
+@dataclass
+class EnsembleConfig(EnsembleOptions, _Named):
+    name: str = "ensemble"
+
+
+@dataclass
+class McDropoutConfig(McDropoutOptions, _Named):
+    name: str = "mcdropout"
+
+
+@dataclass
 class AllConfig:
     """``ood=all``: every method that applies; ``ood.<method>`` holds that method's options."""
 
@@ -189,6 +239,9 @@ class AllConfig:
     dt: DtOptions = field(default_factory=DtOptions)
     entropy: EntropyOptions = field(default_factory=EntropyOptions)
     ae: AeOptions = field(default_factory=AeOptions)
+    dt_band: DtBandOptions = field(default_factory=DtBandOptions)
+    ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)  # skipped without members
+    mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)  # skipped without model.dropout > 0
 
 
 @dataclass
@@ -285,6 +338,17 @@ class ARep:
     name: str = "A"
     solver: str = "auto"            # auto | fast | eigh (rotlearn/so3/qcqp.py; conf/rep/A.yaml says when each runs)
     gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
+    concentration: str = "linear"   # linear: the paper's 10 outputs are A's entries; log: 11 outputs, A's direction
+    #                                 (10, normalised) times exp(the 11th), a log-scale for the belief's concentration
+
+
+@dataclass
+class FisherRep:
+    """The matrix Fisher belief: F (3x3), p(R) ∝ exp(tr(F^T R)); rotation = special orthogonalisation of F."""
+
+    name: str = "fisher"
+    solver: str = "auto"            # auto | fast | eigh: the min-eigenvector layer of the mode, as for rep A
+    gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
 
 
 @dataclass
@@ -304,6 +368,14 @@ class BinghamLossConfig:
 
 
 @dataclass
+class NLLLossConfig:
+    """The NLL of the target under the belief of any belief rep, plus ``chordal_weight`` times the chordal loss."""
+
+    name: str = "nll"
+    chordal_weight: float = 0.0     # >= 0
+
+
+@dataclass
 class CnnConfig:
     """The image-pair CNN: 7 units Conv2d(k3, s2, p1) + PReLU, Linear-hidden, PReLU, Linear-out."""
 
@@ -311,6 +383,8 @@ class CnnConfig:
     channels: List[int] = field(default_factory=lambda: list(CNN_CHANNELS))
     hidden: int = CNN_HIDDEN
     init: str = "kaiming"           # kaiming (PReLU gain, zero biases) | torch (PyTorch's default init)
+    dropout: float = 0.0            # dropout before the hidden linear layer, [0, 1); 0: none (the paper)
+    norm: str = "none"              # after each conv: none (the paper) | batch | group | layer (rotlearn/models/cnn.py)
 
 
 @dataclass
@@ -321,15 +395,17 @@ class PointNetConfig:
     point_channels: List[int] = field(default_factory=lambda: list(POINTNET_POINT_CHANNELS))
     head_channels: List[int] = field(default_factory=lambda: list(POINTNET_HEAD_CHANNELS))
     fused_pool: bool = True         # last point layer + max-pool fused, sparse backward; false: Linear then max
+    dropout: float = 0.0            # dropout before each hidden head layer, [0, 1); 0: none (the paper)
 
 
 #: group -> {option: dataclass}, stored as ``schema/<group>/<option>``.
 SCHEMAS: dict[str, dict[str, type]] = {
     "data": {"synthetic": SyntheticConfig, "shapenet": ShapeNetConfig, "kitti": KittiConfig, "mav": MavConfig},
-    "ood": {"dt": DtConfig, "entropy": EntropyConfig, "ae": AeConfig, "all": AllConfig},
+    "ood": {"dt": DtConfig, "entropy": EntropyConfig, "ae": AeConfig, "dt_band": DtBandConfig,
+            "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "all": AllConfig},
     "scheduler": SCHEDULER_SCHEMAS,
-    "rep": {"A": ARep, "euler": EulerRep},
-    "loss": {"bingham": BinghamLossConfig},
+    "rep": {"A": ARep, "fisher": FisherRep, "euler": EulerRep},
+    "loss": {"bingham": BinghamLossConfig, "nll": NLLLossConfig},
     "model": {"cnn": CnnConfig, "pointnet": PointNetConfig},
 }
 

@@ -6,8 +6,10 @@ on a checkpoint.
 2. :func:`evaluate_model`: ``trainer.test`` over the OOD fitting set (the training distribution)
    and every named test split of the data module; the module yields per-sample outputs
    (:meth:`RotationModule.sample_outputs`), gathered over DDP ranks.
-3. :func:`split_metrics`: per split, the error statistics, the belief's NLL, calibration and
-   entropy (belief representations), and for each OOD method the kept fraction, the error of the
+3. :func:`split_metrics`: per split, the error statistics and accuracies, the belief's
+   log-likelihood of the targets (Haar-normalised: the uniform belief scores 0), calibration error
+   and entropy (belief representations; with ``calibrate=temperature`` also those of the belief
+   whose concentration scale was fitted on the validation split), and for each OOD method the kept fraction, the error of the
    kept samples, precision / recall of clean samples and the AUROC, with thresholds fitted as
    quantiles of the scores on the fitting set. Risk-coverage curves go to ``risk_coverage.csv``,
    figures to PNG files.
@@ -27,10 +29,12 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 
 from rotlearn.artifacts import (
+    CALIBRATION_SCALE_KEY,
     ERROR_STATS,
     RISK_COVERAGE_FILE,
     TEST_ERRORS_FILE,
     TEST_SPLIT,
+    calibrated_key,
     error_key,
     ood_fit_key,
     ood_key,
@@ -38,14 +42,17 @@ from rotlearn.artifacts import (
     write_config,
     write_metrics,
 )
+from rotlearn.calibration import check_calibration, fit_temperature
 from rotlearn.metrics import calibration_curve, calibration_error, error_summary
-from rotlearn.module import RotationModule
+from rotlearn.module import HDR_SAMPLES, RotationModule
 from rotlearn.ood import OOD_METHODS, OODMethod, build_ood_method, quantile_threshold, rejection_metrics, risk_coverage
 
 log = logging.getLogger(__name__)
 
 #: The name under which the OOD fitting set (the training distribution) runs through the test loop.
 FIT_SPLIT = "ood_fit"
+#: The name under which the validation split runs through the test loop to fit ``calibrate=temperature``.
+CALIBRATION_SPLIT = "calibration_fit"
 
 
 def parse_quantiles(q: Any, key: str = "ood.q") -> list[float]:
@@ -102,15 +109,34 @@ def with_corrupted_flags(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Te
     return {**outputs, "corrupted": torch.zeros(len(outputs["err_deg"]), dtype=torch.bool)}
 
 
+def belief_metrics(res: dict[str, torch.Tensor], key) -> dict[str, float]:
+    """Mean log-likelihood of the targets, calibration error and mean entropy of per-sample belief outputs."""
+    metrics = {key("log_likelihood"): float(res["log_likelihood"].double().mean())}
+    if "hdr_mass" in res:
+        metrics[key("calibration_error")] = calibration_error(res["hdr_mass"])
+    metrics[key("entropy_mean")] = float(res["entropy"].double().mean())
+    return metrics
+
+
+def calibrated_outputs(rep, res: dict[str, torch.Tensor], scale: float, seed: int) -> dict[str, torch.Tensor]:
+    """The belief outputs of one split under the concentration ``scale`` (``calibrate=temperature``)."""
+    params, target = res["params"].double(), res["target"].double()
+    out = {"log_likelihood": rep.log_prob(params, target, scale=scale), "entropy": rep.entropy(params, scale=scale)}
+    if "hdr_mass" in res:
+        out["hdr_mass"] = rep.hdr_mass(params, target, n_samples=HDR_SAMPLES, scale=scale,
+                                       generator=torch.Generator().manual_seed(seed))
+    return out
+
+
 def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[OODMethod, list[float]]],
-                  thresholds: dict[str, list[float]]) -> dict[str, float]:
-    """The metrics of one split from its per-sample outputs ``res`` (see the module docstring)."""
+                  thresholds: dict[str, list[float]], calibrated: dict[str, torch.Tensor] | None = None) -> dict[str, float]:
+    """The metrics of one split from its per-sample outputs ``res`` (see the module docstring) and, with
+    ``calibrated``, those of the calibrated belief (:func:`calibrated_outputs`)."""
     metrics = {error_key(split, "loss"): float(res["loss"].double().mean()), **error_summary(res["err_deg"], split)}
-    if "nll" in res:
-        metrics[error_key(split, "nll")] = float(res["nll"].double().mean())
-        if "hdr_mass" in res:
-            metrics[error_key(split, "calibration_error")] = calibration_error(res["hdr_mass"])
-        metrics[error_key(split, "entropy_mean")] = float(res["entropy"].double().mean())
+    if "log_likelihood" in res:
+        metrics.update(belief_metrics(res, lambda stat: error_key(split, stat)))
+    if calibrated is not None:
+        metrics.update(belief_metrics(calibrated, lambda stat: calibrated_key(split, stat)))
     corrupted = res["corrupted"]
     metrics[error_key(split, "corrupted_pct")] = 100.0 * float(corrupted.float().mean())
     for method, qs in methods:
@@ -124,24 +150,30 @@ def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[
 
 def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
                    methods: list[tuple[OODMethod, list[float]]], out_dir: Path, plots: bool = True,
-                   seed: int = 0) -> dict[str, Any]:
+                   seed: int = 0, calibrate: str = "none") -> dict[str, Any]:
     """Errors, belief and OOD metrics of ``module`` on every named test split of ``datamodule``.
 
     Runs ``trainer.test`` on every rank; rank 0 returns the flat metrics (the other ranks ``{}``)
     and writes ``test_errors_deg.csv``, ``risk_coverage.csv`` and, with ``plots``,
     ``risk_coverage.png``, ``fig6_dispersion.png`` (DT) and ``reliability.png`` (beliefs) into
-    ``out_dir``. The belief's calibration is sampled with ``seed``.
+    ``out_dir``. The belief's calibration is sampled with ``seed``. ``calibrate="temperature"``
+    fits the belief's concentration scale on the validation split (:mod:`rotlearn.calibration`)
+    and adds the calibrated belief's metrics.
     """
+    check_calibration(calibrate, module.rep)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     datamodule.setup("test")
     for method, _ in methods:
         method.prepare(module, datamodule, out_dir, trainer)
     loaders = datamodule.test_dataloaders()
+    if calibrate != "none":
+        datamodule.setup("validate")
+        loaders = {CALIBRATION_SPLIT: datamodule.val_dataloader(), **loaders}
     if methods:
         loaders = {FIT_SPLIT: datamodule.ood_fit_dataloader(), **loaders}
     module.configure_evaluation(list(loaders), [m for m, _ in methods], seed=seed,
-                                calibrated_splits=[s for s in loaders if s != FIT_SPLIT])
+                                calibrated_splits=[s for s in loaders if s not in (FIT_SPLIT, CALIBRATION_SPLIT)])
     trainer.test(module, dataloaders=list(loaders.values()), verbose=False)
     if not trainer.is_global_zero:
         return {}
@@ -150,13 +182,19 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
     if missing:
         raise ValueError(f"the evaluation set {missing[0]!r} is empty")
     fit = outputs.pop(FIT_SPLIT, None)
+    calibration_set = outputs.pop(CALIBRATION_SPLIT, None)
     thresholds = {m.name: [quantile_threshold(fit[f"score/{m.name}"], q) for q in qs] for m, qs in methods}
     metrics: dict[str, Any] = {}
     for method, qs in methods:
         metrics[ood_fit_key(method.name, "q")] = qs[0]
         metrics[ood_fit_key(method.name, "threshold")] = thresholds[method.name][0]
+    calibrated: dict[str, dict[str, torch.Tensor]] = {}
+    if calibration_set is not None:
+        scale = fit_temperature(module.rep, calibration_set["params"], calibration_set["target"])
+        metrics[CALIBRATION_SCALE_KEY] = scale
+        calibrated = {split: calibrated_outputs(module.rep, res, scale, seed) for split, res in outputs.items()}
     for split, res in outputs.items():
-        metrics.update(split_metrics(split, res, methods, thresholds))
+        metrics.update(split_metrics(split, res, methods, thresholds, calibrated.get(split)))
     primary = next(iter(outputs))
     if primary != TEST_SPLIT:  # the first (clean) split of a data module with named splits is also `test`
         for stat in ("loss", *ERROR_STATS):
@@ -171,15 +209,17 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
             writer.writerow(["method", "split", "coverage", "err_mean_kept_deg"])
             writer.writerows(curves)
     if plots:
-        write_plots(out_dir, fit, outputs, curves, thresholds)
+        write_plots(out_dir, fit, outputs, curves, thresholds, calibrated)
     if trainer.logger is not None:
         trainer.logger.log_metrics({k: v for k, v in metrics.items() if isinstance(v, float)}, step=trainer.global_step)
     return metrics
 
 
 def write_plots(out_dir: Path, fit: dict[str, torch.Tensor] | None, outputs: dict[str, dict[str, torch.Tensor]],
-                curves: list[tuple[str, str, float, float]], thresholds: dict[str, list[float]]) -> None:
-    """The risk-coverage plot (OOD methods), Fig. 6 (DT) and the reliability diagram (beliefs)."""
+                curves: list[tuple[str, str, float, float]], thresholds: dict[str, list[float]],
+                calibrated: dict[str, dict[str, torch.Tensor]] | None = None) -> None:
+    """The risk-coverage plot (OOD methods), Fig. 6 (DT) and the reliability diagram (beliefs, raw and
+    temperature-calibrated)."""
     from rotlearn.plots import plot_dispersion_scatter, plot_reliability, plot_risk_coverage
 
     if curves:
@@ -187,6 +227,8 @@ def write_plots(out_dir: Path, fit: dict[str, torch.Tensor] | None, outputs: dic
     if "dt" in thresholds and fit is not None:
         plot_dispersion_scatter(fit, outputs, thresholds["dt"][0], out_dir / "fig6_dispersion.png")
     calibration = {split: calibration_curve(res["hdr_mass"]) for split, res in outputs.items() if "hdr_mass" in res}
+    calibration.update({f"{split} (calibrated)": calibration_curve(res["hdr_mass"])
+                        for split, res in (calibrated or {}).items() if "hdr_mass" in res})
     if calibration:
         plot_reliability(calibration, out_dir / "reliability.png")
 
@@ -239,6 +281,7 @@ def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[s
     if tuple(datamodule.input_shape) != tuple(module.hparams.input_shape):
         raise ValueError(f"the checkpoint was trained on inputs of shape {tuple(module.hparams.input_shape)}, "
                          f"data={data_name!r} gives {tuple(datamodule.input_shape)}")
+    calibrate = check_calibration(str(cfg.get("calibrate", "none")), module.rep)
     methods = build_ood_methods(ood_cfg, module, datamodule)
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
@@ -247,6 +290,6 @@ def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[s
                "ckpt_path": str(ckpt), "seed": int(cfg.get("seed", 0))}
     trainer = evaluation_trainer(device, str(out_dir))
     metrics.update(evaluate_model(module, datamodule, trainer, methods, out_dir, plots=bool(cfg.get("plots", True)),
-                                  seed=int(cfg.get("seed", 0))))
+                                  seed=int(cfg.get("seed", 0)), calibrate=calibrate))
     write_metrics(out_dir, metrics)
     return metrics

@@ -7,11 +7,10 @@ from __future__ import annotations
 
 import torch
 
-from rotlearn.config_schema import BinghamLossConfig
+from rotlearn.config_schema import BinghamLossConfig, NLLLossConfig
 from rotlearn.predictions import RotationPrediction
 from rotlearn.registry import Registry
 from rotlearn.so3 import angular_distance, chordal_distance_sq, quat_distance, rotmat_to_unitquat
-from rotlearn.so3.bingham_normalizer import bingham_nll
 
 LOSSES: Registry["RotationLoss"] = Registry("loss")
 
@@ -50,28 +49,42 @@ class AngularLoss(RotationLoss):
         return angular_distance(pred.rotmat, target) ** 2
 
 
-@LOSSES.register("bingham")
-class BinghamLoss(RotationLoss):
-    """Negative log-likelihood of the target under the Bingham belief of A (rep=A only).
+@LOSSES.register("nll")
+class NLLLoss(RotationLoss):
+    """``-log p(R_gt)`` under the belief of a belief representation (``rep.log_prob``), plus
+    ``chordal_weight * |R - R_gt|_F^2`` to mix in the point loss.
 
-    ``-log p(q_gt) = q_gt^T A q_gt - l1 + log N(Lambda)`` (``rotlearn.so3.bingham_normalizer``),
-    plus ``chordal_weight * |R - R_gt|_F^2`` to mix in the point loss.
+    The density is w.r.t. the Haar measure of SO(3) of mass 1 (``rotlearn.representations``): 0
+    for the uniform belief, negative once the belief puts more than uniform density on the target.
     """
 
     needs_belief = True
 
-    def __init__(self, chordal_weight: float = BinghamLossConfig.chordal_weight):
+    def __init__(self, chordal_weight: float = NLLLossConfig.chordal_weight):
         if not chordal_weight >= 0:
             raise ValueError(f"loss.chordal_weight must be >= 0, got {chordal_weight}")
         self.chordal_weight = float(chordal_weight)
 
     def __call__(self, pred, target):
-        nll = bingham_nll(pred.rep.to_symmat(pred.params), rotmat_to_unitquat(target))
+        nll = -pred.rep.log_prob(pred.params, target)
         if self.chordal_weight:
             nll = nll + self.chordal_weight * chordal_distance_sq(pred.rotmat, target)
         return nll
 
 
+@LOSSES.register("bingham")
+class BinghamLoss(NLLLoss):
+    """``loss=nll`` under its historical name for rep A's Bingham belief: the same values.
+
+    ``q_gt^T A q_gt + log int_{S^3} exp(-q^T A q) dq - log(2 pi^2)``: the S^3 negative log-likelihood
+    of ``rotlearn.so3.bingham_nll`` (the values of this loss before loss=nll) less the constant
+    ``log(2 pi^2)`` (Haar-normalised, as ``nll``). Any belief rep works, each being a Bingham law.
+    """
+
+    def __init__(self, chordal_weight: float = BinghamLossConfig.chordal_weight):
+        super().__init__(chordal_weight)
+
+
 def build_loss(name: str, **kwargs) -> RotationLoss:
-    """Build the loss registered as ``name`` (chordal, quat, angular, ...)."""
+    """Build the loss registered as ``name`` (chordal, quat, angular, nll, bingham)."""
     return LOSSES.build(name, **kwargs)

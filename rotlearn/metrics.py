@@ -12,12 +12,21 @@ from rotlearn.artifacts import error_key
 CALIBRATION_LEVELS = torch.linspace(0.05, 0.95, 19, dtype=torch.float64)
 
 
+#: Accuracy thresholds (degrees): ``acc<t>_pct`` is the % of samples with an error below ``t``
+#: (15 and 30: the ModelNet10-SO(3) / Pascal3D+ convention; 5 for fine-grained data).
+ACCURACY_THRESHOLDS_DEG = (5, 15, 30)
+
+
 def error_summary(err_deg: torch.Tensor, split: str) -> dict[str, float]:
-    """(N,) per-sample errors in degrees -> mean, median, 10th and 90th percentiles, keyed ``<split>/err_*_deg``."""
+    """(N,) per-sample errors in degrees -> mean, median, 10th and 90th percentiles (``<split>/err_*_deg``)
+    and the accuracies ``<split>/acc<t>_pct`` (% of errors ``< t`` degrees)."""
     e = err_deg.double()
     q = torch.quantile(e, torch.tensor([0.1, 0.5, 0.9], dtype=e.dtype))
-    return {error_key(split, "err_mean_deg"): e.mean().item(), error_key(split, "err_median_deg"): q[1].item(),
-            error_key(split, "err_p10_deg"): q[0].item(), error_key(split, "err_p90_deg"): q[2].item()}
+    out = {error_key(split, "err_mean_deg"): e.mean().item(), error_key(split, "err_median_deg"): q[1].item(),
+           error_key(split, "err_p10_deg"): q[0].item(), error_key(split, "err_p90_deg"): q[2].item()}
+    for t in ACCURACY_THRESHOLDS_DEG:
+        out[error_key(split, f"acc{t}_pct")] = 100.0 * (e < t).double().mean().item()
+    return out
 
 
 def calibration_curve(hdr_mass: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

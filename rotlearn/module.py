@@ -18,8 +18,8 @@ from rotlearn.losses import build_loss
 from rotlearn.metrics import error_summary
 from rotlearn.models import build_model
 from rotlearn.predictions import RotationPrediction
-from rotlearn.representations import build_representation
-from rotlearn.so3 import angular_distance_deg, bingham_hdr_mass, bingham_nll, rotmat_to_unitquat
+from rotlearn.representations import belief_representations, build_representation
+from rotlearn.so3 import angular_distance_deg
 
 OPTIMIZERS = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW, "sgd": torch.optim.SGD}
 #: Samples per target for the highest-density-region mass (calibration); its error is ~ 0.5 / sqrt(n).
@@ -72,7 +72,8 @@ class RotationModule(L.LightningModule):
         self.rep = build_representation(rep, **(rep_kwargs or {}))
         self.loss_fn = build_loss(loss, **(loss_kwargs or {}))
         if self.loss_fn.needs_belief and not self.rep.has_belief:
-            raise ValueError(f"loss {loss!r} needs a representation with a belief (rep=A), got rep={rep!r}")
+            raise ValueError(f"loss={loss!r} needs a representation with a belief "
+                             f"(rep={'|'.join(belief_representations())}), got rep={rep!r}")
         self.net = build_model(model, out_dim=self.rep.n_params, input_shape=tuple(input_shape), **(model_kwargs or {}))
         self._eval_outputs: dict[str, list[dict[str, torch.Tensor]]] = {}
         #: Per-sample outputs of the last test loop, per split: ``{split: {"err_deg": (N,), "params": (N, n_params), ...}}``.
@@ -128,21 +129,22 @@ class RotationModule(L.LightningModule):
                        methods: Sequence[Any] = ()) -> dict[str, torch.Tensor]:
         """Per-sample outputs of one batch, each (B, ...): ``params``, ``err_deg``, ``loss`` and the
         batch's ``corrupted``, ``sigma``, ``index`` where present; for a belief representation also
-        ``dispersion``, ``entropy``, ``nll`` and, given a ``generator`` (the sampling of the
-        calibration), ``hdr_mass``; ``score/<name>`` for each OOD method (``score(module, batch, params)``).
+        ``target`` (B, 3, 3), the belief's ``dispersion``, ``entropy`` and ``log_likelihood`` of the
+        target (Haar-normalised, :class:`rotlearn.representations.BeliefRepresentation`) and, given a
+        ``generator`` (the sampling of the calibration), ``hdr_mass``; ``score/<name>`` for each OOD
+        method (``score(module, batch, params)``).
         """
         pred = self.predict_rotation(batch["input"])
         target = batch["target"]
-        out = {"params": pred.params.detach(), "err_deg": angular_distance_deg(pred.rotmat.detach(), target),
+        params = pred.params.detach()
+        out = {"params": params, "err_deg": angular_distance_deg(pred.rotmat.detach(), target),
                "loss": self.loss_fn(pred, target).detach()}
         out.update({k: batch[k] for k in PASSTHROUGH_KEYS if k in batch})
         if self.rep.has_belief:
-            A = self.rep.to_symmat(pred.params)
-            q_target = rotmat_to_unitquat(target)
-            out.update(dispersion=self.rep.dispersion(pred.params), entropy=self.rep.entropy(pred.params),
-                       nll=bingham_nll(A, q_target))
+            out.update(target=target, dispersion=self.rep.dispersion(params), entropy=self.rep.entropy(params),
+                       log_likelihood=self.rep.log_prob(params, target))
             if generator is not None:
-                out["hdr_mass"] = bingham_hdr_mass(A, q_target, n_samples=HDR_SAMPLES, generator=generator)
+                out["hdr_mass"] = self.rep.hdr_mass(params, target, n_samples=HDR_SAMPLES, generator=generator)
         for method in methods:
             out[f"score/{method.name}"] = method.score(self, batch, pred.params)
         return out
@@ -171,9 +173,11 @@ class RotationModule(L.LightningModule):
         return merged
 
     def validation_step(self, batch, batch_idx):
-        loss, err, _ = self._step(batch)
-        self._eval_outputs.setdefault("val", []).append({"loss": loss.detach(), "err_deg": err,
-                                                         **{k: batch[k] for k in ("index",) if k in batch}})
+        loss, err, pred = self._step(batch)
+        out = {"loss": loss.detach(), "err_deg": err, **{k: batch[k] for k in ("index",) if k in batch}}
+        if self.rep.has_belief:  # the belief's log-likelihood of the targets: a validation signal for recipes
+            out["log_likelihood"] = self.rep.log_prob(pred.params.detach(), batch["target"])
+        self._eval_outputs.setdefault("val", []).append(out)
 
     def on_validation_epoch_end(self):
         outs = self._eval_outputs.pop("val", [])
@@ -181,6 +185,8 @@ class RotationModule(L.LightningModule):
             return
         merged = self._gather(outs)
         metrics = {"val/loss": merged["loss"].double().mean().item(), **error_summary(merged["err_deg"], "val")}
+        if "log_likelihood" in merged:
+            metrics["val/log_likelihood"] = merged["log_likelihood"].double().mean().item()
         for name, value in metrics.items():
             self.log(name, value, prog_bar=name.endswith("err_mean_deg"), rank_zero_only=True)
 

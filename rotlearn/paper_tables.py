@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from rotlearn.artifacts import parse_key
+from rotlearn.artifacts import CALIBRATED, CALIBRATION_SCALE_KEY, parse_key
 from rotlearn.results import _get
 
 #: Table I of the paper (section VI-C): (seq, row) -> (normal err, normal kept %,
@@ -105,22 +105,35 @@ def split_table(runs: list[dict[str, Any]], splits: list[str]) -> tuple[str, lis
     return "\n".join(lines), rows
 
 
-#: Columns of the belief table: (header, metrics key).
-BELIEF_COLUMNS = (("test err (deg)", "test/err_mean_deg"), ("test NLL", "test/nll"),
-                  ("calibration error", "test/calibration_error"), ("DT AUROC", "test_corrupted/dt/auroc"),
-                  ("entropy AUROC", "test_corrupted/entropy/auroc"), ("DT kept clean %", "test/dt/kept_pct"))
+#: Columns of the belief table: (header, metrics key); ``{belief}`` is ``test`` for the raw belief and
+#: ``test/calibrated`` for the temperature-calibrated one (its point metrics are the raw ones).
+BELIEF_COLUMNS = (("err mean (deg)", "test/err_mean_deg"), ("err median (deg)", "test/err_median_deg"),
+                  ("Acc@15 %", "test/acc15_pct"), ("log-likelihood", "{belief}/log_likelihood"),
+                  ("calibration error", "{belief}/calibration_error"), ("entropy", "{belief}/entropy_mean"),
+                  ("DT AUROC", "test_corrupted/dt/auroc"), ("train s", "train_time_s"))
+#: The label columns of the belief table.
+BELIEF_LABELS = ("data", "rep", "loss", "seed", "calibration")
 
 
 def belief_table(runs: list[dict[str, Any]]) -> tuple[str, list[list[Any]]]:
-    """Point error, NLL, calibration error and OOD AUROCs per run (labelled by data, loss and seed)."""
-    lines = ["| data | loss | seed | " + " | ".join(h for h, _ in BELIEF_COLUMNS) + " |",
-             "|---|---|---|" + "---|" * len(BELIEF_COLUMNS)]
+    """Point error, accuracy, the belief's log-likelihood (Haar-normalised), calibration error and entropy,
+    DT's AUROC and the training time per run (labelled by data, rep, loss and seed); a run evaluated
+    with ``calibrate=temperature`` gets a second row for its calibrated belief."""
+    lines = ["| " + " | ".join(BELIEF_LABELS) + " | " + " | ".join(h for h, _ in BELIEF_COLUMNS) + " |",
+             "|---" * (len(BELIEF_LABELS) + len(BELIEF_COLUMNS)) + "|"]
     rows = []
-    for run in sorted(runs, key=lambda r: (str(r.get("data")), str(_get(r["_cfg"], "loss.name")), str(r.get("seed")))):
-        label = [str(run.get("data")), str(_get(run["_cfg"], "loss.name")), str(run.get("seed"))]
-        values = [run.get(key) for _, key in BELIEF_COLUMNS]
-        lines.append("| " + " | ".join(label) + " | " + " | ".join(_fmt(v, 3) for v in values) + " |")
-        rows.append([*label, *values])
+    order = sorted(runs, key=lambda r: (str(r.get("data")), str(r.get("rep")), str(_get(r["_cfg"], "loss.name")),
+                                        str(r.get("seed"))))
+    for run in order:
+        variants = [("none", "test")]
+        if CALIBRATION_SCALE_KEY in run:
+            variants.append((f"temperature (x{run[CALIBRATION_SCALE_KEY]:.3g})", f"test/{CALIBRATED}"))
+        for calibration, belief in variants:
+            label = [str(run.get("data")), str(run.get("rep")), str(_get(run["_cfg"], "loss.name")),
+                     str(run.get("seed")), calibration]
+            values = [run.get(key.format(belief=belief)) for _, key in BELIEF_COLUMNS]
+            lines.append("| " + " | ".join(label) + " | " + " | ".join(_fmt(v, 3) for v in values) + " |")
+            rows.append([*label, *values])
     return "\n".join(lines), rows
 
 

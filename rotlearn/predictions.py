@@ -30,5 +30,5 @@ class RotationPrediction:
         return self.rep.to_unitquat(self.params)
 
     def dispersion(self) -> torch.Tensor:
-        """(B,) ``tr(Lambda)`` of the Bingham belief (representations with ``has_belief`` only)."""
+        """(B,) ``tr(Lambda)`` of the belief (``rep.has_belief`` only; a ``TypeError`` otherwise)."""
         return self.rep.dispersion(self.params)

@@ -1,14 +1,27 @@
 """Rotation representations: what a network outputs and how it becomes a rotation.
 
 Every representation maps ``(..., n_params)`` network outputs to rotation matrices and unit
-quaternions; ``A`` also gives its Bingham dispersion. Registered under the names of the ``rep``
-config group.
+quaternions. Registered under the names of the ``rep`` config group.
+
+Beliefs. A :class:`BeliefRepresentation` (``has_belief = True``: ``A`` and ``fisher``) also
+defines a probability density over SO(3). Each such representation only gives the symmetric
+matrix ``A = belief_matrix(x)`` (..., 4, 4) of a Bingham density ``p(q) ∝ exp(-q^T A q)`` on unit
+quaternions (xyzw); everything else (``mode``, ``log_prob``, ``entropy``, ``sample``, ``hdr_mass``,
+``dispersion``) is computed from ``A`` by :mod:`rotlearn.so3.bingham_normalizer`. Densities and
+entropies are taken with respect to the Haar measure of SO(3) normalised to total mass 1, so the
+uniform belief has ``log_prob = 0`` and ``entropy = 0`` and concentrated beliefs have negative
+entropy. Since ``q -> R(q)`` is two-to-one and pushes the uniform law on S^3 (area ``2 pi^2``) to
+the Haar measure, an antipodally symmetric density ``f`` on S^3 (w.r.t. surface measure) is the
+Haar density ``2 pi^2 f``: ``log_prob = -bingham_nll(A, q) + log(2 pi^2)`` and ``entropy =
+H_S3 - log(2 pi^2)``. Every belief method takes ``scale`` (> 0, a float or a tensor broadcastable
+to the batch shape): the belief of ``scale * A`` instead (temperature calibration of the
+concentration; for ``fisher`` that is ``F -> scale F``); the mode does not depend on it.
 """
 from __future__ import annotations
 
 import torch
 
-from rotlearn.config_schema import ARep, EulerRep
+from rotlearn.config_schema import ARep, EulerRep, FisherRep
 from rotlearn.registry import Registry
 from rotlearn.so3 import (
     dispersion_coefficients,
@@ -28,9 +41,16 @@ from rotlearn.so3 import (
     unitquat_to_rotmat,
     unitquat_to_symmat,
 )
-from rotlearn.so3.bingham_normalizer import bingham_entropy, bingham_nll, bingham_sample
-from rotlearn.so3.procrustes import special_procrustes_qcqp
-from rotlearn.so3.qcqp import theta_to_unitquat
+from rotlearn.so3.bingham_normalizer import (
+    LOG_AREA_S3,
+    bingham_entropy,
+    bingham_hdr_mass,
+    bingham_nll,
+    bingham_sample,
+    log_bingham_normalizer,
+)
+from rotlearn.so3.procrustes import procrustes_symmat, special_procrustes_qcqp
+from rotlearn.so3.qcqp import symmat_min_eigvec, theta_to_unitquat
 from rotlearn.so3.symmat import check_method
 
 REPRESENTATIONS: Registry["Representation"] = Registry("representation")
@@ -40,7 +60,7 @@ class Representation:
     """Base class. Subclasses set ``n_params`` and implement ``to_rotmat`` and ``from_rotmat``."""
 
     n_params: int
-    #: True when the representation defines a Bingham belief (``dispersion`` is available).
+    #: True when the representation defines a belief over SO(3) (a :class:`BeliefRepresentation`).
     has_belief: bool = False
 
     @property
@@ -59,8 +79,35 @@ class Representation:
         """(..., 3, 3) rotation matrices -> (..., n_params), a parameter vector representing ``R``."""
         raise NotImplementedError
 
-    def dispersion(self, x: torch.Tensor) -> torch.Tensor:
-        raise TypeError(f"representation {self.name!r} defines no belief; dispersion() needs rep 'A'")
+    # The belief methods (documented on BeliefRepresentation): a point representation refuses them.
+    def _no_belief(self, method: str):
+        raise TypeError(f"representation {self.name!r} defines no belief; {method}() needs a representation "
+                        f"with a belief (rep={'|'.join(belief_representations())})")
+
+    def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        self._no_belief("belief_matrix")
+
+    def mode(self, x: torch.Tensor) -> torch.Tensor:
+        self._no_belief("mode")
+
+    def log_prob(self, x: torch.Tensor, R: torch.Tensor, scale=1.0) -> torch.Tensor:
+        self._no_belief("log_prob")
+
+    def log_normalizer(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
+        self._no_belief("log_normalizer")
+
+    def entropy(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
+        self._no_belief("entropy")
+
+    def sample(self, x: torch.Tensor, n: int, generator: torch.Generator | None = None, scale=1.0) -> torch.Tensor:
+        self._no_belief("sample")
+
+    def hdr_mass(self, x: torch.Tensor, R: torch.Tensor, n_samples: int = 1024,
+                 generator: torch.Generator | None = None, scale=1.0) -> torch.Tensor:
+        self._no_belief("hdr_mass")
+
+    def dispersion(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
+        self._no_belief("dispersion")
 
     def _check(self, x: torch.Tensor) -> None:
         if x.shape[-1] != self.n_params:
@@ -68,6 +115,108 @@ class Representation:
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(n_params={self.n_params})"
+
+
+#: rep A's ``concentration`` options: the paper's linear parameters, or a log-scale output for the concentration.
+CONCENTRATIONS = ("linear", "log")
+#: ``concentration=log``: the largest log-scale (exp(25) ~ 7e10; the normaliser is accurate far beyond).
+MAX_LOG_CONCENTRATION = 25.0
+
+
+def belief_representations() -> list[str]:
+    """Names of the registered representations that define a belief (``has_belief``), sorted."""
+    return [n for n in REPRESENTATIONS.names() if REPRESENTATIONS.get(n).has_belief]
+
+
+def _scaled(A: torch.Tensor, scale) -> torch.Tensor:
+    """``scale * A`` for (..., 4, 4) ``A`` and a float or tensor ``scale`` (> 0) broadcastable to ``A``'s batch shape."""
+    if isinstance(scale, (int, float)):
+        if not scale > 0:
+            raise ValueError(f"scale must be > 0, got {scale}")
+        return A * scale
+    s = torch.as_tensor(scale, dtype=A.dtype, device=A.device)
+    if not bool((s > 0).all()):
+        raise ValueError(f"scale must be > 0 everywhere, got min {float(s.min())}")
+    return A * s[..., None, None]
+
+
+def _solver_options(solver: str, gap_eps_rel: float) -> tuple[str, float]:
+    """Validated ``rep.solver`` and ``rep.gap_eps_rel`` of the min-eigenvector layer (``rotlearn.so3.qcqp``)."""
+    solver = check_method(solver, "rep.solver")
+    if not gap_eps_rel > 0:
+        raise ValueError(f"rep.gap_eps_rel must be > 0, got {gap_eps_rel}")
+    return solver, gap_eps_rel
+
+
+class BeliefRepresentation(Representation):
+    """A representation with a belief ``p(q) ∝ exp(-q^T A q)``; subclasses implement ``belief_matrix``.
+
+    Densities and entropies are w.r.t. the Haar measure of SO(3) of total mass 1 (module
+    docstring). ``x`` is (..., n_params); where a method also takes rotation matrices ``R``
+    (..., 3, 3), the two batch shapes broadcast. ``scale``: the belief of ``scale * A``.
+    """
+
+    has_belief = True
+
+    def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., n_params) -> (..., 4, 4) symmetric ``A`` of the Bingham density ``exp(-q^T A q)`` (xyzw)."""
+        raise NotImplementedError
+
+    def mode(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., n_params) -> (..., 3, 3) the most probable rotation, ``to_rotmat(x)`` (independent of ``scale``)."""
+        return self.to_rotmat(x)
+
+    def log_prob(self, x: torch.Tensor, R: torch.Tensor, scale=1.0) -> torch.Tensor:
+        """(..., n_params), (..., 3, 3) -> (...,) log density of ``R`` (Haar-normalised; uniform: 0)."""
+        A = _scaled(self.belief_matrix(x), scale)
+        return LOG_AREA_S3 - bingham_nll(A, rotmat_to_unitquat(R).to(A.dtype))
+
+    def log_normalizer(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
+        """(..., n_params) -> (...,) ``log int_SO(3) exp(-q(R)^T A q(R)) dR`` (Haar measure of mass 1).
+
+        ``log_prob(x, R) = -q^T A q - log_normalizer(x)``; its gradient in ``A`` is ``-E[q q^T]``.
+        """
+        A = _scaled(self.belief_matrix(x), scale)
+        return log_bingham_normalizer(-symmat_eigvals(A)) - LOG_AREA_S3
+
+    def entropy(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
+        """(..., n_params) -> (...,) differential entropy (nats, Haar-normalised): uniform 0, concentrated < 0."""
+        evals = symmat_eigvals(_scaled(self.belief_matrix(x), scale))
+        return bingham_entropy(dispersion_coefficients(evals)) - LOG_AREA_S3
+
+    def sample_unitquat(self, x: torch.Tensor, n: int, generator: torch.Generator | None = None,
+                        scale=1.0) -> torch.Tensor:
+        """(..., n_params) -> (..., n, 4) unit quaternions (xyzw, random sign) drawn from the belief."""
+        return bingham_sample(_scaled(self.belief_matrix(x), scale), n, generator=generator)
+
+    def sample(self, x: torch.Tensor, n: int, generator: torch.Generator | None = None, scale=1.0) -> torch.Tensor:
+        """(..., n_params) -> (..., n, 3, 3) rotation matrices drawn from the belief (no gradient).
+
+        ``generator`` must live on ``x``'s device.
+        """
+        return unitquat_to_rotmat(self.sample_unitquat(x, n, generator, scale))
+
+    def hdr_mass(self, x: torch.Tensor, R: torch.Tensor, n_samples: int = 1024,
+                 generator: torch.Generator | None = None, scale=1.0) -> torch.Tensor:
+        """(..., n_params), (..., 3, 3) -> (...,) the belief's mass of the region denser than ``R``.
+
+        ``P(p(X) >= p(R))``, ``X`` from the belief, estimated from ``n_samples`` samples (standard
+        error <= 0.5 / sqrt(n_samples); ``rotlearn.so3.bingham_hdr_mass``). Uniform for calibrated targets.
+        """
+        A = _scaled(self.belief_matrix(x), scale)
+        return bingham_hdr_mass(A, rotmat_to_unitquat(R).to(A.dtype), n_samples=n_samples, generator=generator)
+
+    def eigvals(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., n_params) -> (..., 4) ascending eigenvalues ``l1 <= .. <= l4`` of ``A``."""
+        return symmat_eigvals(self.belief_matrix(x))
+
+    def dispersion(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
+        """(..., n_params) -> (...,) ``tr(Lambda) = 3 l1 - l2 - l3 - l4`` of ``scale * A`` (<= 0; lower = more certain)."""
+        return dispersion_trace(symmat_eigvals(_scaled(self.belief_matrix(x), scale)))
+
+    def dispersion_coefficients(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., n_params) -> (..., 3) Bingham dispersion ``(l1 - l4, l1 - l3, l1 - l2)`` of ``A``, ascending, <= 0."""
+        return dispersion_coefficients(self.eigvals(x))
 
 
 @REPRESENTATIONS.register("quat")
@@ -154,8 +303,10 @@ class EulerAngles(Representation):
 
 
 @REPRESENTATIONS.register("A")
-class SymmetricMatrix(Representation):
+class SymmetricMatrix(BeliefRepresentation):
     """10 parameters of a symmetric 4x4 matrix A; the rotation is its min-eigenvector (Peretroukhin et al. 2020).
+
+    The belief is the Bingham density ``exp(-q^T A q)`` of A itself (``belief_matrix = to_symmat``).
 
     Args:
         solver: how the min-eigenvector is computed, the ``method`` of ``rotlearn.so3.qcqp``:
@@ -163,57 +314,90 @@ class SymmetricMatrix(Representation):
             ``rotlearn.so3.fast_eig``, except for CPU batches below 512 on its torch backend, which
             take ``eigh``), ``fast`` (the closed-form solver at every batch size) or ``eigh``.
         gap_eps_rel: the eigengap guard of the backward pass (see ``rotlearn.so3.symmat``).
+        concentration: ``linear`` (the paper: 10 parameters, the entries of A) or ``log`` (11: A's
+            direction and the log of its scale, ``A = exp(kappa) A(theta / |theta|)``, so that a network
+            expresses concentrations over orders of magnitude with outputs of order one; the mode is
+            the same function of ``theta``).
     """
 
     n_params = 10
-    has_belief = True
 
-    def __init__(self, solver: str = ARep.solver, gap_eps_rel: float = ARep.gap_eps_rel):
-        self.solver = check_method(solver, "rep.solver")
-        if not gap_eps_rel > 0:
-            raise ValueError(f"rep.gap_eps_rel must be > 0, got {gap_eps_rel}")
-        self.gap_eps_rel = gap_eps_rel
+    def __init__(self, solver: str = ARep.solver, gap_eps_rel: float = ARep.gap_eps_rel,
+                 concentration: str = ARep.concentration):
+        self.solver, self.gap_eps_rel = _solver_options(solver, gap_eps_rel)
+        if concentration not in CONCENTRATIONS:
+            raise ValueError(f"rep.concentration={concentration!r} is not valid; allowed: {', '.join(CONCENTRATIONS)}")
+        self.concentration = concentration
+        self.n_params = 11 if concentration == "log" else 10
 
     def to_symmat(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., 10) -> (..., 4, 4) symmetric ``A``."""
+        """(..., n_params) -> (..., 4, 4) symmetric ``A``: ``A(theta)``, or with ``concentration=log``
+        ``exp(kappa) A(theta / |theta|)`` for ``x = (theta, kappa)`` (``kappa`` clamped to <= ``MAX_LOG_CONCENTRATION``)."""
         self._check(x)
-        return theta_to_symmat(x)
+        if self.concentration == "linear":
+            return theta_to_symmat(x)
+        theta, kappa = x[..., :10], x[..., 10]
+        direction = theta / theta.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
+        return theta_to_symmat(direction) * kappa.clamp(max=MAX_LOG_CONCENTRATION).exp()[..., None, None]
+
+    def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., n_params) -> (..., 4, 4) ``A`` itself."""
+        return self.to_symmat(x)
 
     def to_unitquat(self, x: torch.Tensor) -> torch.Tensor:
-        self._check(x)
-        return theta_to_unitquat(x, self.solver, self.gap_eps_rel)
+        self._check(x)  # the min-eigenvector of A(theta) does not depend on the positive scale
+        return theta_to_unitquat(x[..., :10], self.solver, self.gap_eps_rel)
 
     def to_rotmat(self, x: torch.Tensor) -> torch.Tensor:
         return unitquat_to_rotmat(self.to_unitquat(x))
 
-    def eigvals(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., 10) -> (..., 4) ascending eigenvalues of A."""
-        return symmat_eigvals(self.to_symmat(x))
+    def from_rotmat(self, R: torch.Tensor) -> torch.Tensor:
+        theta = symmat_to_theta(unitquat_to_symmat(rotmat_to_unitquat(R)))
+        if self.concentration == "linear":
+            return theta
+        return torch.cat([theta, theta.norm(dim=-1, keepdim=True).log()], -1)  # the same A
 
-    def dispersion(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., 10) -> (...,) ``tr(Lambda) = 3 l1 - l2 - l3 - l4`` (<= 0; lower = more certain)."""
-        return dispersion_trace(self.eigvals(x))
 
-    def dispersion_coefficients(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., 10) -> (..., 3) Bingham dispersion ``(l1 - l4, l1 - l3, l1 - l2)``, ascending, <= 0."""
-        return dispersion_coefficients(self.eigvals(x))
+@REPRESENTATIONS.register("fisher")
+class MatrixFisher(BeliefRepresentation):
+    """A 3x3 matrix F (row-major) of a matrix Fisher belief ``p(R) ∝ exp(tr(F^T R))`` (Mohlin, Sullivan & Bianchi, NeurIPS 2020).
 
-    def log_likelihood(self, x: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-        """(..., 10), (..., 4) unit quaternions -> (...,) log density of ``q`` under the Bingham belief."""
-        return -bingham_nll(self.to_symmat(x), q)
+    The mode is the special orthogonalisation of F (the rotation ``svd9`` gives). On unit
+    quaternions ``tr(F^T R(q)) = q^T K(F) q`` with Davenport's symmetric, traceless ``K(F)``
+    (``rotlearn.so3.procrustes``), so the matrix Fisher law is the Bingham law of
+    ``A = -K(F) = procrustes_symmat(F)`` in disguise: its normaliser ``c(F) = int exp(tr(F^T R)) dR``
+    is the Bingham normaliser of A over ``2 pi^2`` (``log_normalizer``), and the mode is A's
+    min-eigenvector, computed by the A layer without an SVD, so gradients stay finite at repeated
+    or zero singular values. With proper singular values ``s1 >= s2 >= |s3|`` (``s3`` carries
+    ``sign(det F)``) the eigenvalues of A are ``-(s1 + s2 + s3)``, ``-s1 + s2 + s3``, ``s1 - s2 + s3``,
+    ``s1 + s2 - s3``, so ``dispersion = tr(Lambda) = -4 (s1 + s2 + s3)``.
 
-    def entropy(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., 10) -> (...,) differential entropy of the Bingham belief (nats; uniform: log 2 pi^2)."""
-        return bingham_entropy(self.dispersion_coefficients(x))
+    Args:
+        solver, gap_eps_rel: the min-eigenvector layer, as for rep ``A``.
+    """
 
-    def sample(self, x: torch.Tensor, n: int, generator: torch.Generator | None = None) -> torch.Tensor:
-        """(..., 10) -> (..., n, 4) unit quaternions (xyzw) drawn from the Bingham belief of A."""
-        return bingham_sample(self.to_symmat(x), n, generator=generator)
+    n_params = 9
+
+    def __init__(self, solver: str = FisherRep.solver, gap_eps_rel: float = FisherRep.gap_eps_rel):
+        self.solver, self.gap_eps_rel = _solver_options(solver, gap_eps_rel)
+
+    def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., 9) F row-major -> (..., 4, 4) ``A = procrustes_symmat(F)``, ``q^T A q = -tr(F^T R(q))``."""
+        self._check(x)
+        return procrustes_symmat(x.unflatten(-1, (3, 3)))
+
+    def to_unitquat(self, x: torch.Tensor) -> torch.Tensor:
+        return symmat_min_eigvec(self.belief_matrix(x), self.solver, self.gap_eps_rel)
+
+    def to_rotmat(self, x: torch.Tensor) -> torch.Tensor:
+        """(..., 9) -> (..., 3, 3) the closest rotation to F, ``special_procrustes_qcqp(F)``."""
+        return unitquat_to_rotmat(self.to_unitquat(x))
 
     def from_rotmat(self, R: torch.Tensor) -> torch.Tensor:
-        return symmat_to_theta(unitquat_to_symmat(rotmat_to_unitquat(R)))
+        """(..., 3, 3) -> (..., 9) ``F = R``: the belief with mode R and singular values 1."""
+        return R.flatten(-2)
 
 
 def build_representation(name: str, **kwargs) -> Representation:
-    """Build the representation registered as ``name`` (any ``rep`` option: quat, 6D, A, svd9, rotvec, euler)."""
+    """Build the representation registered as ``name`` (any ``rep`` option: quat, 6D, A, fisher, svd9, rotvec, euler)."""
     return REPRESENTATIONS.build(name, **kwargs)

@@ -122,3 +122,32 @@ def read_history(run: dict[str, Any]) -> dict[str, np.ndarray]:
         return {}
     rows = list(csv.DictReader(path.open()))
     return {k: np.array([float(r[k]) if r[k] not in ("", None) else np.nan for r in rows]) for k in rows[0]} if rows else {}
+
+
+#: Published ShapeNet-airplane mean test errors (degrees) by representation, with their sources; each
+#: paper trained with its own protocol and budget (the RSS 2020 paper: 10 trials x 150 epochs x 200
+#: iterations; it shows Fig. 5b as a plot only, no numbers).
+PUBLISHED_SHAPENET = {
+    "6D": "2.85 (Zhou 2019), 2.24 (Levinson 2020), 3.01 (Bregier 2021)",
+    "svd9": "1.63 (Levinson 2020)",
+    "quat": "11.66 (Bregier 2021)",
+    "A": "- (not reported in numbers)",
+}
+
+
+def fig5b_table(runs: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]:
+    """The ShapeNet table: per group of runs (the varying config keys, representation first), the trials,
+    training iterations per trial, pooled test samples and their mean / median / p90 error, beside
+    the published numbers (:data:`PUBLISHED_SHAPENET`)."""
+    keys = ["rep.name", *[k for k in varying_keys(runs) if k not in ("rep.name", "seed")]]
+    header = [k.removesuffix(".name") for k in keys] + [
+        "trials", "iterations", "test samples", "mean", "median", "p90", "published mean"]
+    rows = []
+    for values, group in group_runs(runs, keys).items():
+        pooled = np.concatenate([test_errors(r) for r in group])
+        iters = sorted({int(r.get("epochs", 0)) * int(_get(r["_cfg"], "data.batches_per_epoch") or 0) for r in group})
+        stats = [float(pooled.mean()), float(np.median(pooled)), float(np.percentile(pooled, 90))] if pooled.size \
+            else [float("nan")] * 3
+        rows.append([*values, len(group), "/".join(map(str, iters)), int(pooled.size), *stats,
+                     PUBLISHED_SHAPENET.get(str(values[0]), "-")])
+    return header, rows

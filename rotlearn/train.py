@@ -15,6 +15,7 @@ from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf, open_dict
 
 from rotlearn.artifacts import HISTORY_FILE, write_config, write_metrics
+from rotlearn.calibration import check_calibration
 from rotlearn.data import build_datamodule
 from rotlearn.evaluate import build_ood_methods, evaluate_model
 from rotlearn.guard import MODES as NONFINITE_MODES
@@ -124,6 +125,7 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         raise ValueError(f"task={task!r} is not valid; allowed: rotation, autoencoder")
     module = build_module(cfg, datamodule.input_shape, lr)
     methods = build_ood_methods(cfg.get("ood"), module, datamodule)  # an incompatible method fails before training
+    calibrate = check_calibration(str(cfg.get("calibrate", "none")), module.rep)
     trainer = build_trainer(cfg)
     log.info("rep=%s data=%s model=%s loss=%s lr=%.3g seed=%d -> %s", cfg.rep.name, cfg.data.name, cfg.model.name,
              cfg.loss.name, lr, cfg.seed, out_dir)
@@ -146,7 +148,8 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
         if key.startswith("val/") or key == "train/skipped_batches":
             metrics[key] = float(value)
     if cfg.get("test"):
-        metrics.update(evaluate_model(module, datamodule, trainer, methods, out_dir, seed=int(cfg.seed)))
+        metrics.update(evaluate_model(module, datamodule, trainer, methods, out_dir, seed=int(cfg.seed),
+                                      calibrate=calibrate))
     if trainer.is_global_zero:
         write_metrics(out_dir, metrics)
     return metrics, {"datamodule": datamodule, "module": module, "trainer": trainer}

@@ -58,7 +58,11 @@ TRAIN_CONFIGS = [
     ("A (eigh)", ["rep=A", "rep.solver=eigh"]),
     ("A (fast)", ["rep=A", "rep.solver=fast"]),
     ("A (fast), unfused PointNet", ["rep=A", "rep.solver=fast", "model.fused_pool=false"]),
+    ("A, loss=nll", ["rep=A", "loss=nll"]),
+    ("fisher, loss=nll", ["rep=fisher", "loss=nll"]),
 ]
+#: Points per synthetic training batch (100 rotations x 100 matches).
+SYNTHETIC_BATCH_POINTS = 100 * 100
 
 
 # ------------------------------------------------------------------------------------------------
@@ -380,6 +384,15 @@ def step_breakdown(repeats: int, threads: int) -> dict:
     return {name: {p: median(v) for p, v in d.items()} for name, d in samples.items()}
 
 
+def shapenet_batch_points() -> float:
+    """Mean points per ShapeNet training batch: 10 rotations of one cloud (the first half of its points)."""
+    from rotlearn.data import build_datamodule
+
+    dm = build_datamodule("shapenet", root=str(SHAPENET_ROOT))
+    dm.setup()
+    return 10 * float(dm.train_clouds.sizes.double().mean())
+
+
 def train_section(args) -> tuple[list[str], dict]:
     quick = args.quick
     epochs = 3 if quick else 5
@@ -416,15 +429,21 @@ def train_section(args) -> tuple[list[str], dict]:
         res["synthetic"][label] = {"epoch_s": ep, "loop_s": lp, "peak_mb": pk, "runs": runs}
         lines.append(f"| {label} | {ep:.3f} | {lp:.3f} | {ep / 0.8:.2f} | {pk:.0f} |")
     if shapenet:
+        points = shapenet_batch_points()
         lines += ["", f"ShapeNet airplanes ({SHAPENET_ROOT.name}: 2,290 clouds, the first half of each cloud's points, "
-                  f"10 rotations per batch): {sn_batches} of the 200 batches of an epoch, second epoch, "
-                  "extrapolated to 200 batches (training loop only).", "",
-                  "| representation | s / epoch (200 batches) | ms / batch | peak RSS MB |", "|:---|---:|---:|---:|"]
+                  f"10 rotations per batch, {points:.0f} points per batch on average): {sn_batches} of the 200 "
+                  "batches of an epoch, second epoch, extrapolated to 200 batches (training loop only). "
+                  f"/ synthetic: time per point processed against the synthetic training loop's "
+                  f"({SYNTHETIC_BATCH_POINTS} points per batch, 5 batches).", "",
+                  "| representation | s / epoch (200 batches) | ms / batch | per point / synthetic | peak RSS MB |",
+                  "|:---|---:|---:|---:|---:|"]
         for label, r in shapenet.items():
             per_batch = r["loop_s"][-1] / r["batches"][-1]
+            syn_point = res["synthetic"][label]["loop_s"] / (5 * SYNTHETIC_BATCH_POINTS)
+            ratio = per_batch / points / syn_point
             res["shapenet"][label] = {"epoch_s": per_batch * 200, "batch_ms": per_batch * 1e3, "peak_mb": r["peak_mb"],
-                                      "run": r}
-            lines.append(f"| {label} | {per_batch * 200:.1f} | {per_batch * 1e3:.1f} | {r['peak_mb']:.0f} |")
+                                      "per_point_vs_synthetic": ratio, "run": r}
+            lines.append(f"| {label} | {per_batch * 200:.1f} | {per_batch * 1e3:.1f} | {ratio:.2f} | {r['peak_mb']:.0f} |")
     lines += ["", "One synthetic training step, without Lightning (ms, median): data = a fifth of one epoch's "
               "draw; forward = the network; loss = the representation's layer + chordal loss.", "",
               "| model | data | forward | loss | backward | optimiser | total |", "|:---|---:|---:|---:|---:|---:|---:|"]

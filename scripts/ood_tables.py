@@ -5,7 +5,7 @@
     python train.py experiment=mav_fig8 data.root=demo_data/euroc
     python scripts/ood_tables.py outputs/mav_fig8/multiruns/<time> --splits       # the MAV study
     python train.py experiment=belief_synthetic
-    python scripts/ood_tables.py outputs/belief_synthetic/multiruns/<time> --belief  # NLL, calibration, AUROC
+    python scripts/ood_tables.py outputs/belief_synthetic/multiruns/<time> --belief  # log-likelihood, calibration, AUROC
 
 Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, or belief.md/.csv) into the directory
 (or --out).
@@ -16,7 +16,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rotlearn.paper_tables import BELIEF_COLUMNS, belief_table, reported_splits, split_table, table1  # noqa: E402
+from rotlearn.paper_tables import BELIEF_COLUMNS, BELIEF_LABELS, belief_table, reported_splits, split_table, table1  # noqa: E402
 from rotlearn.plots import plot_fig8, plot_split_errors  # noqa: E402
 from rotlearn.results import collect_runs, write_csv  # noqa: E402
 
@@ -28,7 +28,7 @@ def main() -> int:
     parser.add_argument("--splits", action="store_true",
                         help="one column pair per test split (MAV study) instead of Table I's layout")
     parser.add_argument("--belief", action="store_true",
-                        help="point error, NLL, calibration error and OOD AUROCs per run (Bingham belief study)")
+                        help="point error, log-likelihood, calibration error and OOD AUROCs per run (belief study)")
     parser.add_argument("--seqs", default="00,02,05", help="Table I: the test sequences, comma-separated")
     args = parser.parse_args()
 
@@ -40,7 +40,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.belief:
         text, rows = belief_table(runs)
-        header = ["data", "loss", "seed", *[key for _, key in BELIEF_COLUMNS]]
+        header = [*BELIEF_LABELS, *[key.format(belief="belief") for _, key in BELIEF_COLUMNS]]
         name = "belief"
     elif args.splits:
         splits = reported_splits(runs)

@@ -4,7 +4,8 @@
     python scripts/results.py outputs/wahba_fig4/multiruns/<time> --fig4
     python scripts/results.py outputs/shapenet_fig5/multiruns/<time> --fig5b
 
-Writes results.md, results.csv (and fig3.png / fig4.png / fig5b.png) into the directory (or --out).
+Writes results.md, results.csv (and fig3.png / fig4.png / fig5b.png + fig5b.md, the ShapeNet table beside
+the published numbers) into the directory (or --out).
 """
 import argparse
 import sys
@@ -13,7 +14,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rotlearn.plots import plot_error_boxes, plot_fig5b, plot_learning_curves  # noqa: E402
-from rotlearn.results import collect_runs, summarize, to_markdown, write_csv  # noqa: E402
+from rotlearn.results import collect_runs, fig5b_table, summarize, to_markdown, write_csv  # noqa: E402
 
 
 def main() -> int:
@@ -52,7 +53,12 @@ def main() -> int:
         print(f"wrote {out / 'fig4.png'}")
     if args.fig5b:
         plot_fig5b(runs, out / "fig5b.png")
-        print(f"wrote {out / 'fig5b.png'}")
+        header, rows = fig5b_table(runs)
+        table = to_markdown(header, rows)
+        (out / "fig5b.md").write_text(table + "\n\nmean / median / p90: over every test sample of the group's trials "
+                                      "(deg); published: mean test errors of other papers, their own budgets.\n")
+        write_csv(out / "fig5b.csv", header, rows)
+        print(f"\n{table}\nwrote {out / 'fig5b.png'}, {out / 'fig5b.md'}")
     return 0
 
 

@@ -53,3 +53,57 @@ def test_kaiming_init_makes_the_output_depend_on_the_input():
     assert spread["kaiming"] > 100 * spread["torch"]
     with pytest.raises(ValueError, match="model.init='xavier' is not valid"):
         CNN(out_dim=4, input_shape=(6, 32, 32), init="xavier")
+
+
+def test_dropout_zero_is_the_paper_network_and_range_is_checked():
+    """dropout=0 adds no module (same state_dict, same outputs); dropout > 0 acts in training only."""
+    shape, kw = (6, 32, 32), dict(channels=(4,) * 7, hidden=8)
+    x = torch.rand(4, *shape)
+    torch.manual_seed(0)
+    plain = CNN(out_dim=4, input_shape=shape, **kw)
+    torch.manual_seed(0)
+    zero = CNN(out_dim=4, input_shape=shape, dropout=0.0, **kw)
+    torch.manual_seed(0)
+    half = CNN(out_dim=4, input_shape=shape, dropout=0.5, **kw)
+    assert list(zero.state_dict()) == list(plain.state_dict()) == list(half.state_dict())
+    assert torch.equal(zero(x), plain(x))
+    half.eval()
+    assert torch.equal(half(x), plain(x))
+    assert any(isinstance(m, nn.Dropout) and m.p == 0.5 for m in half.modules())
+    for bad in (-0.1, 1.0):
+        with pytest.raises(ValueError, match="model.dropout"):
+            CNN(out_dim=4, input_shape=shape, dropout=bad, **kw)
+
+
+@pytest.mark.parametrize("norm", ["batch", "group", "layer"])
+def test_each_norm_builds_trains_and_is_deterministic_in_eval(norm):
+    """Every model.norm option: the layer after each conv, any width, output shape, eval mode repeatable."""
+    shape = (2, 64, 64)
+    net = CNN(out_dim=10, input_shape=shape, channels=(8, 12, 16, 16, 16, 16, 16), hidden=16, norm=norm)
+    kind = nn.BatchNorm2d if norm == "batch" else nn.GroupNorm
+    assert sum(isinstance(m, kind) for m in net.features) == 7
+    x = torch.rand(4, *shape)
+    net(x).square().sum().backward()
+    assert all(p.grad is not None for p in net.parameters())
+    net.eval()
+    with torch.no_grad():
+        out = net(x)
+        assert out.shape == (4, 10)
+        assert torch.equal(net(x), out)
+        assert torch.allclose(net(x[:1]), out[:1], atol=1e-5)  # one sample's output does not depend on the batch
+
+
+def test_norm_none_is_the_paper_network_and_bad_norm_fails():
+    """norm=none builds today's modules: same state_dict keys, same initial weights, same outputs."""
+    shape, kw = (6, 32, 32), dict(channels=(4,) * 7, hidden=8)
+    torch.manual_seed(0)
+    plain = CNN(out_dim=4, input_shape=shape, **kw)
+    torch.manual_seed(0)
+    none = CNN(out_dim=4, input_shape=shape, norm="none", **kw)
+    assert [type(m) for m in none.features] == [nn.Conv2d, nn.PReLU] * 7 + [nn.Flatten]
+    assert list(none.state_dict()) == list(plain.state_dict())
+    assert all(torch.equal(a, b) for a, b in zip(none.state_dict().values(), plain.state_dict().values()))
+    x = torch.rand(3, *shape)
+    assert torch.equal(none(x), plain(x))
+    with pytest.raises(ValueError, match="model.norm='instance' is not valid"):
+        CNN(out_dim=4, input_shape=shape, norm="instance", **kw)

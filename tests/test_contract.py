@@ -16,6 +16,7 @@ from rotlearn.trainer import evaluation_trainer
 from test_data_kitti import write_kitti
 from test_data_mav import write_sequence
 from test_data_shapenet import toy_benchmark
+from test_ood_epistemic import save_checkpoint
 
 
 def build_synthetic(tmp_path: Path, **kw):
@@ -50,7 +51,7 @@ def build_shapenet(tmp_path: Path, **kw):
         toy_benchmark(root)
     return build_datamodule("shapenet", root=str(root), n_points=30, rotations_per_batch=4, batches_per_epoch=3,
                             test_rotations=5, val_rotations=2, eval_batch_size=3, cache_dir=str(tmp_path / "cache"),
-                            **kw)
+                            corrupt_fraction=0.5, **kw)
 
 
 #: A tiny instance of every data module; a new registry entry must add one (the test below fails otherwise).
@@ -132,15 +133,22 @@ def test_data_module_contract(name, tmp_path):
     assert twin.train_fingerprint() == dm.train_fingerprint() != other.train_fingerprint()
 
 
-def tiny_module(rep: str, input_shape) -> RotationModule:
+def tiny_module(rep: str, input_shape, dropout: float = 0.0) -> RotationModule:
     if len(input_shape) == 3:
-        return RotationModule(rep=rep, model="cnn", model_kwargs={"channels": [4, 4, 4, 4, 4, 4, 4], "hidden": 8},
-                              input_shape=tuple(input_shape))
-    return RotationModule(rep=rep, model="pointnet", model_kwargs={"point_channels": [8, 16], "head_channels": [8]},
-                          input_shape=tuple(input_shape))
+        return RotationModule(rep=rep, model="cnn", input_shape=tuple(input_shape),
+                              model_kwargs={"channels": [4, 4, 4, 4, 4, 4, 4], "hidden": 8, "dropout": dropout})
+    return RotationModule(rep=rep, model="pointnet", input_shape=tuple(input_shape),
+                          model_kwargs={"point_channels": [8, 16], "head_channels": [8], "dropout": dropout})
 
 
-OOD_OPTIONS = {"ae": {"epochs": 1, "widths": [4, 8]}}
+OOD_OPTIONS = {"ae": {"epochs": 1, "widths": [4, 8]}, "mcdropout": {"passes": 3}}
+
+
+def ood_options(name: str, tmp_path: Path, input_shape) -> dict:
+    """The options of method ``name`` in the contract test: small, and the ensemble gets a second member."""
+    if name == "ensemble":
+        return {"members": [str(save_checkpoint(tiny_module("A", input_shape), tmp_path / "member.ckpt"))]}
+    return OOD_OPTIONS.get(name, {})
 
 
 @pytest.mark.parametrize("name", sorted(OOD_METHODS.names()))
@@ -148,8 +156,8 @@ def test_ood_method_contract_through_the_evaluation_path(name, tmp_path):
     """Each method scores every sample of every split (finite), and its metrics land under the schema's keys."""
     torch.manual_seed(0)
     dm = build_kitti(tmp_path)
-    module = tiny_module("A", dm.input_shape)
-    methods = build_ood_methods({"name": name, "q": 0.75, **OOD_OPTIONS.get(name, {})}, module, dm)
+    module = tiny_module("A", dm.input_shape, dropout=0.5 if name == "mcdropout" else 0.0)
+    methods = build_ood_methods({"name": name, "q": 0.75, **ood_options(name, tmp_path, dm.input_shape)}, module, dm)
     assert [m.name for m, _ in methods] == [name]
     metrics = evaluate_model(module, dm, evaluation_trainer("cpu", str(tmp_path / "eval")), methods,
                              tmp_path / "eval", plots=False)
@@ -168,7 +176,7 @@ def test_ood_method_contract_through_the_evaluation_path(name, tmp_path):
 
 def test_ood_methods_that_do_not_apply_fail_before_any_work(tmp_path):
     point = build_synthetic(tmp_path)
-    with pytest.raises(ValueError, match="needs a model of rep=A"):
+    with pytest.raises(ValueError, match="scores a belief, and rep=.* has none; representations with a belief: A, fisher"):
         build_ood_methods({"name": "dt"}, tiny_module("6D", point.input_shape), point)
     with pytest.raises(ValueError, match="ood=ae needs image data"):
         build_ood_methods({"name": "ae"}, tiny_module("A", point.input_shape), point)

@@ -9,7 +9,8 @@ import torch
 
 from rotlearn.data import build_datamodule
 from rotlearn.data import images as images_mod
-from rotlearn.data.images import DataFormatError, random_erasing_boxes
+from rotlearn.data.corruptions import random_erasing_boxes
+from rotlearn.data.images import DataFormatError
 from rotlearn.data.kitti import KittiDataModule, measure_loading
 from rotlearn.so3 import angular_distance_deg, random_rotmat
 

@@ -30,7 +30,9 @@ def real_subset(root: Path, n_train: int = 5, n_test: int = 3, xyz: int = 0) -> 
 
 
 def dm(root: Path, tmp_path: Path, **kw) -> ShapeNetDataModule:
+    """The data module with every training file trained on (``val_source=test``) unless ``kw`` says otherwise."""
     kw.setdefault("cache_dir", str(tmp_path / "cache"))
+    kw.setdefault("val_source", "test")
     return build_datamodule("shapenet", root=str(root), **kw)
 
 
@@ -228,6 +230,27 @@ def test_test_set_is_test_rotations_of_every_held_out_cloud(tmp_path):
     assert torch.equal(torch.cat([b["target"] for b in again.test_dataloader()]), torch.cat(R_all))  # fixed by the seed
 
 
+def test_validation_clouds_held_out_from_training_by_default(tmp_path):
+    root = toy_benchmark(tmp_path / "toy")
+    held = dm(root, tmp_path, val_source="train", n_val_clouds=50, val_rotations=3)
+    full = dm(root, tmp_path)  # val_source=test: every training cloud trained on
+    held.setup(), full.setup()
+    n = len(full.train_clouds)
+    n_val = max(1, n // 10)  # n_val_clouds is capped at a tenth of the training clouds
+    assert len(held.train_clouds) == n - n_val and held.val_clouds.files == full.train_files[n - n_val:]
+    assert set(held.train_clouds.files).isdisjoint(held.val_clouds.files)
+    for b in held.train_dataloader():  # the training stream draws from the remaining clouds only
+        cloud = b["input"][0, :, :3]
+        assert not any(torch.equal(cloud, held.val_clouds[i]) for i in range(n_val))
+        assert any(torch.equal(cloud, held.train_clouds[i]) for i in range(len(held.train_clouds)))
+    val = list(held.val_dataloader())
+    assert sum(len(b["target"]) for b in val) == 3 * n_val
+    assert all(torch.equal(b["input"][0, :, :3], held.val_clouds[int(b["cloud"][0])]) for b in val)
+    assert held.train_fingerprint() != full.train_fingerprint()
+    with pytest.raises(ValueError, match="data.val_source='x' is not valid; allowed: train, test"):
+        dm(root, tmp_path, val_source="x")
+
+
 # ----------------------------------------------------------------------------- bad input
 
 def test_missing_root(tmp_path):
@@ -331,3 +354,12 @@ def test_tiny_fig5_sweep_and_the_fig5b_plot(tmp_path):
     assert (sweep / "fig5b.png").stat().st_size > 10_000
     table = (sweep / "results.md").read_text()
     assert "| quat | 2 |" in table and "| A | 2 |" in table and "4 finished runs" in table
+    fig5b = (sweep / "fig5b.md").read_text()  # 2 trials x 2 epochs x 2 iterations, 2 clouds x 3 rotations each
+    assert "| quat | 2 | 4 | 12 |" in fig5b and "11.66 (Bregier 2021) |" in fig5b and "| A | 2 | 4 | 12 |" in fig5b
+    import numpy as np
+
+    from rotlearn.results import collect_runs, test_errors
+
+    runs, _ = collect_runs(sweep)
+    pooled = np.concatenate([test_errors(r) for r in runs if r["rep"] == "quat"])
+    assert f"| quat | 2 | 4 | 12 | {pooled.mean():.3f} | {np.median(pooled):.3f} |" in fig5b

@@ -163,7 +163,7 @@ def test_eval_missing_checkpoint(tmp_path):
 
 
 def test_dt_needs_A(cfg_factory):
-    with pytest.raises(ValueError, match="ood=dt needs a model of rep=A.*rep='quat'"):
+    with pytest.raises(ValueError, match="ood=dt scores a belief, and rep='quat' has none; representations with a belief: A, fisher"):
         train(cfg_factory(["rep=quat", "ood=dt"]))
 
 

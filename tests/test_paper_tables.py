@@ -66,7 +66,8 @@ def test_split_and_belief_tables(tmp_path):
              "test_indoor/err_mean_deg": 3.0, "test_indoor/corrupted_pct": 0.0,
              "test_outdoor/dt/err_mean_kept_deg": 0.5, "test_outdoor/dt/kept_pct": 75.0,
              "test_indoor/dt/err_mean_kept_deg": 1.5, "test_indoor/dt/kept_pct": 20.0,
-             "test/nll": -3.0 + i, "test/calibration_error": 0.1, "test_corrupted/dt/auroc": 0.9}
+             "test/log_likelihood": -3.0 + i, "test/calibration_error": 0.1, "test_corrupted/dt/auroc": 0.9,
+             **({"calibration/scale": 40.0, "test/calibrated/log_likelihood": 1.5} if i == 0 else {})}
         write_run(sweep / str(i), {"rep": {"name": "A"}, "loss": {"name": loss}, "data": {"name": "mav"}}, m)
     proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--splits"], cwd=REPO,
                           capture_output=True, text=True, timeout=120)
@@ -80,4 +81,5 @@ def test_split_and_belief_tables(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     belief = (sweep / "belief.md").read_text()
-    assert "| mav | bingham | 0 | 2.000 | -2.000 | 0.100 | 0.900 | - | - |" in belief
+    assert "| mav | A | bingham | 0 | none | 2.000 | - | - | -2.000 | 0.100 | - | 0.900 | - |" in belief
+    assert "| mav | A | chordal | 0 | temperature (x40) | 1.000 | - | - | 1.500 | - | - | 0.900 | - |" in belief

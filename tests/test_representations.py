@@ -11,9 +11,9 @@ GEN = lambda seed=0: torch.Generator().manual_seed(seed)  # noqa: E731
 
 
 def test_registry_has_the_interface_names():
-    assert set(ALL) == {"quat", "6D", "A", "svd9", "rotvec", "euler"}
+    assert set(ALL) == {"quat", "6D", "A", "fisher", "svd9", "rotvec", "euler"}
     assert build_representation("A").n_params == 10
-    assert {build_representation(n).n_params for n in ("quat", "6D", "svd9")} == {4, 6, 9}
+    assert {build_representation(n).n_params for n in ("quat", "6D", "svd9", "fisher")} == {4, 6, 9}
 
 
 def test_unknown_name_lists_valid_names():
@@ -58,11 +58,12 @@ def test_wrong_parameter_count_is_a_clear_error():
         build_representation("6D").to_rotmat(torch.zeros(3, 5))
 
 
-def test_dispersion_only_for_A():
-    x = torch.randn(5, 10, generator=GEN(3))
-    d = build_representation("A").dispersion(x)
-    assert d.shape == (5,) and (d <= 0).all()
-    with pytest.raises(TypeError, match="needs rep 'A'"):
+def test_dispersion_only_for_belief_representations():
+    for name in ("A", "fisher"):
+        rep = build_representation(name)
+        d = rep.dispersion(torch.randn(5, rep.n_params, generator=GEN(3)))
+        assert d.shape == (5,) and (d <= 0).all()
+    with pytest.raises(TypeError, match=r"needs a representation with a belief \(rep=A\|fisher\)"):
         build_representation("quat").dispersion(torch.randn(5, 4))
 
 

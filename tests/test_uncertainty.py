@@ -98,8 +98,13 @@ def oracle_auroc(scores: np.ndarray, positive: np.ndarray) -> float:
     return float((pos > neg).mean() + 0.5 * (pos == neg).mean())
 
 
+#: The Haar-normalised density on SO(3) is 2 pi^2 times the density on S^3 (rotlearn.representations).
+LOG_2PI2 = math.log(2 * math.pi ** 2)
+
+
 def belief_oracles(module, datamodule, rng) -> dict[str, dict[str, np.ndarray]]:
-    """Per test split, per sample: NLL, entropy, tr(Lambda), HDR mass of the target, corrupted flag."""
+    """Per test split, per sample: NLL, entropy (both Haar-normalised, as rotlearn reports them), tr(Lambda),
+    HDR mass of the target, corrupted flag."""
     out = {}
     for split, loader in datamodule.test_dataloaders().items():
         rows = {"nll": [], "entropy": [], "dispersion": [], "hdr_mass": [], "corrupted": []}
@@ -109,8 +114,8 @@ def belief_oracles(module, datamodule, rng) -> dict[str, dict[str, np.ndarray]]:
             q = Rotation.from_matrix(batch["target"].double().numpy()).as_quat()  # xyzw, as rotlearn's
             corrupted = batch.get("corrupted", torch.zeros(len(A), dtype=torch.bool))
             for Ai, qi, ci in zip(A, q, corrupted.tolist()):
-                rows["nll"].append(oracle_nll(Ai, qi))
-                rows["entropy"].append(oracle_entropy(Ai))
+                rows["nll"].append(oracle_nll(Ai, qi) - LOG_2PI2)
+                rows["entropy"].append(oracle_entropy(Ai) - LOG_2PI2)
                 rows["dispersion"].append(oracle_dispersion(Ai)[1].sum())
                 rows["hdr_mass"].append(oracle_hdr_mass(Ai, qi, rng))
                 rows["corrupted"].append(ci)
@@ -163,7 +168,7 @@ def test_eval_reports_belief_metrics_and_entropy_ood(belief_run, tmp_path):
     assert proc.returncode == 0, proc.stderr[-3000:]
     m = json.loads((out / "metrics.json").read_text())
     for split in ("test", "test_corrupted"):
-        for key in ("nll", "calibration_error", "entropy_mean"):
+        for key in ("log_likelihood", "calibration_error", "entropy_mean"):
             value = m[f"{split}/{key}"]
             assert isinstance(value, float) and math.isfinite(value), (split, key, value)  # NaN is written as null
         assert 0.0 <= m[f"{split}/calibration_error"] <= 1.0
@@ -172,7 +177,7 @@ def test_eval_reports_belief_metrics_and_entropy_ood(belief_run, tmp_path):
         assert 0.5 < m[f"test_corrupted/{method}/auroc"] <= 1.0
     # Corrupted problems are far noisier: the belief is broader there and the targets less likely.
     assert m["test_corrupted/entropy_mean"] > m["test/entropy_mean"]
-    assert m["test_corrupted/nll"] > m["test/nll"]
+    assert m["test_corrupted/log_likelihood"] < m["test/log_likelihood"]
     assert (out / "reliability.png").stat().st_size > 0
     methods = {line.split(",")[0] for line in (out / "risk_coverage.csv").read_text().splitlines()[1:]}
     assert {"dt", "entropy"} <= methods
@@ -181,7 +186,7 @@ def test_eval_reports_belief_metrics_and_entropy_ood(belief_run, tmp_path):
     # loss=bingham with chordal_weight 0) computed in the training loop.
     errors = np.loadtxt(run_dir / "test_errors_deg.csv", skiprows=1)
     assert len(errors) == 64 and m["test/err_mean_deg"] == pytest.approx(errors.mean(), abs=1e-4)
-    assert m["test/nll"] == pytest.approx(train_metrics["test/loss"], abs=1e-4)
+    assert -m["test/log_likelihood"] == pytest.approx(train_metrics["test/loss"], abs=1e-4)
 
     # Every belief metric recomputed from the checkpoint on the data eval.py wrote into its config.yaml.
     data = OmegaConf.to_container(OmegaConf.load(out / "config.yaml").data, resolve=True)
@@ -194,7 +199,7 @@ def test_eval_reports_belief_metrics_and_entropy_ood(belief_run, tmp_path):
     for split, o in oracle.items():
         assert len(o["nll"]) == 64 and o["corrupted"].sum() == (32 if split == "test_corrupted" else 0)
         assert m[f"{split}/corrupted_pct"] == pytest.approx(100 * o["corrupted"].mean())
-        assert m[f"{split}/nll"] == pytest.approx(o["nll"].mean(), abs=2e-3)
+        assert -m[f"{split}/log_likelihood"] == pytest.approx(o["nll"].mean(), abs=2e-3)
         assert m[f"{split}/entropy_mean"] == pytest.approx(o["entropy"].mean(), abs=2e-3)
         # HDR masses are sampled (1024 samples per target in eval.py, 8192 here): a few hundredths apart.
         fractions = (o["hdr_mass"][None, :] <= LEVELS[:, None]).mean(1)

@@ -17,6 +17,7 @@ data:
   rotations_per_batch: 10
   batches_per_epoch: 200
   test_rotations: 100
+  val_source: test          # every training cloud trained on, as the authors; validation = a test-cloud curve
 trainer:
   max_epochs: 150
   enable_progress_bar: false

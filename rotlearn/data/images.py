@@ -1,5 +1,5 @@
-"""Shared machinery of the image-pair data modules (KITTI, MAV): decoding, frame caches, random
-erasing and the pair dataset.
+"""Shared machinery of the image-pair data modules (KITTI, MAV): decoding, frame caches, the pair
+dataset and its corrupted test splits (the corruptions themselves: :mod:`rotlearn.data.corruptions`).
 
 Frames are decoded once, resized (and cropped), and kept as ``uint8`` ``(C, H, W)``. With the cache
 on, every sequence's frames are written to one ``.npy`` file (memory-mapped when read) under the
@@ -25,7 +25,24 @@ from torch.utils.data import DataLoader, Dataset
 
 from rotlearn.artifacts import atomic_path, digest, stat_digest
 from rotlearn.config_schema import ImageDataConfig
-from rotlearn.data.base import RotationDataModule, check_choice, check_non_negative_int, check_positive_int, check_range
+from rotlearn.data.base import (
+    RotationDataModule,
+    check_choice,
+    check_non_negative_int,
+    check_positive_int,
+    check_range,
+    stream_generator,
+)
+from rotlearn.data.corruptions import (
+    IMAGE_CORRUPTIONS,
+    PairContext,
+    check_corruptions,
+    check_severity,
+    corrupt_pair,
+    cycled_kinds,
+    erase_boxes,
+    foreign_pair,
+)
 
 log = logging.getLogger(__name__)
 
@@ -222,68 +239,69 @@ class FrameStore:
 
 
 # --------------------------------------------------------------------------------------------------
-# Random erasing (the corruption of Peretroukhin et al., RSS 2020, section VI-C)
-# --------------------------------------------------------------------------------------------------
-
-def random_erasing_boxes(n: int, height: int, width: int, generator: torch.Generator,
-                         scale: tuple[float, float] = (0.25, 0.5), ratio: tuple[float, float] = (0.33, 3.0),
-                         attempts: int = 10) -> torch.Tensor:
-    """Rectangles as torchvision's ``RandomErasing`` draws them, ``n`` at once.
-
-    Area fraction ``U[scale]``, aspect ratio (h / w) log-uniform in ``ratio``, position uniform; of
-    ``attempts`` draws the first that fits the image is kept; if none fits, the last draw is
-    clipped to the image, so every sample is erased.
-    Returns: (n, 4) int64 ``[top, left, h, w]``.
-    """
-    area = height * width * (scale[0] + (scale[1] - scale[0]) * torch.rand(n, attempts, generator=generator, dtype=torch.float64))
-    log_r = np.log(ratio[0]) + (np.log(ratio[1]) - np.log(ratio[0])) * torch.rand(n, attempts, generator=generator, dtype=torch.float64)
-    r = torch.exp(log_r)
-    h = torch.sqrt(area * r).round().long()
-    w = torch.sqrt(area / r).round().long()
-    fits = (h < height) & (w < width) & (h > 0) & (w > 0)
-    first = torch.where(fits.any(1), fits.long().argmax(1), torch.full((n,), attempts - 1))
-    rows = torch.arange(n)
-    h = h[rows, first].clamp(1, height)
-    w = w[rows, first].clamp(1, width)
-    u = torch.rand(n, 2, generator=generator, dtype=torch.float64)
-    top = (u[:, 0] * (height - h + 1)).floor().long().clamp(max=height - h)
-    left = (u[:, 1] * (width - w + 1)).floor().long().clamp(max=width - w)
-    return torch.stack([top, left, h, w], 1)
-
-
-# --------------------------------------------------------------------------------------------------
 # The pair dataset
 # --------------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class SplitCorruption:
+    """How a split's pairs are corrupted (:mod:`rotlearn.data.corruptions`).
+
+    ``kinds`` (n,) int64: the corruption of each pair, an index into ``names`` (-1: clean);
+    ``boxes`` (n, 2, 4) int64 ``[top, left, h, w]`` per frame, erase's rectangles; ``ids`` (n,)
+    int64 each pair's seed id (its position in the split): pair ``k`` is corrupted from the seed
+    ``(*key, ids[k])`` (:class:`~rotlearn.data.corruptions.PairContext`).
+    """
+
+    names: tuple[str, ...]
+    severity: int
+    kinds: torch.Tensor
+    boxes: torch.Tensor
+    ids: torch.Tensor
+    key: tuple[int, ...]
+
+    def subset(self, rows: torch.Tensor) -> "SplitCorruption":
+        return SplitCorruption(self.names, self.severity, self.kinds[rows], self.boxes[rows], self.ids[rows], self.key)
+
+    def fingerprint(self) -> bytes:
+        tensors = b"".join(t.contiguous().numpy().tobytes() for t in (self.kinds, self.boxes, self.ids))
+        return tensors + f"{self.names}|{self.severity}|{self.key}".encode()
+
 
 class PairDataset(Dataset):
     """Pairs of frames with their relative rotation.
 
     Item ``k``: ``{"input": (2C, H, W) float32, "target": (3, 3), "corrupted": () bool, "index": () k}``; the input is
-    the two frames stacked on the channel axis, scaled to [0, 1] and normalised ``(x - mean) / std``.
-    Where ``corrupted[k]``, rectangle ``boxes[k, f]`` of frame ``f`` (0: first, 1: second) is set to 0
-    (the value 0 of the normalised input, as ``RandomErasing`` applied after normalisation).
+    the two frames stacked on the channel axis, scaled to [0, 1], corrupted where ``corruption``
+    says so (in intensity space; erase writes intensity ``mean``, i.e. 0 after the normalisation, as
+    ``RandomErasing`` applied after normalisation) and normalised ``(x - mean) / std``.
 
     Args:
         stores: the frame stores the pairs refer to.
         index: (n, 3) int64 rows ``(store, i, j)``: input ``[frame i, frame j]``.
         targets: (n, 3, 3) rotation matrices.
-        corrupted: (n,) bool; boxes: (n, 2, 4) ``[top, left, h, w]`` per frame, used where corrupted.
+        corruption: which pairs are corrupted and how; ``None``: a clean set.
     """
 
     def __init__(self, stores: Sequence[FrameStore], index: torch.Tensor, targets: torch.Tensor,
-                 mean: float = 0.0, std: float = 1.0, corrupted: torch.Tensor | None = None,
-                 boxes: torch.Tensor | None = None):
+                 mean: float = 0.0, std: float = 1.0, corruption: SplitCorruption | None = None):
         self.stores = list(stores)
         self.index = index.long()
         self.targets = targets.float()
         n = len(self.index)
-        self.corrupted = corrupted.bool() if corrupted is not None else torch.zeros(n, dtype=torch.bool)
-        self.boxes = boxes.long() if boxes is not None else torch.zeros(n, 2, 4, dtype=torch.long)
-        if not (len(self.targets) == len(self.corrupted) == len(self.boxes) == n):
-            raise ValueError("index, targets, corrupted and boxes must have the same length")
-        if self.boxes.shape[1:] != (2, 4):
-            raise ValueError(f"boxes must have shape (n, 2, 4) (a rectangle per frame), got {tuple(self.boxes.shape)}")
+        self.corruption = corruption
+        self.corrupted = corruption.kinds >= 0 if corruption is not None else torch.zeros(n, dtype=torch.bool)
+        self._kinds = [-1] * n  # per-item reads from lists and numpy: torch indexing costs microseconds
+        if corruption is not None:
+            self._kinds, self._ids = corruption.kinds.tolist(), corruption.ids.tolist()
+            self._boxes = corruption.boxes.numpy()
+        if not (len(self.targets) == len(self.corrupted) == n):
+            raise ValueError("index, targets and the corruption must have the same length")
         self.mean, self.std = float(mean), float(std)
+
+    @property
+    def boxes(self) -> torch.Tensor:
+        """(n, 2, 4) erase rectangles ``[top, left, h, w]`` per frame (of a corrupted split)."""
+        return self.corruption.boxes
 
     def __len__(self) -> int:
         return len(self.index)
@@ -291,53 +309,48 @@ class PairDataset(Dataset):
     def fingerprint(self) -> str:
         """A hash of what the dataset serves (frames, pairs, targets, normalisation, corruption)."""
         parts = [store.fingerprint().encode() for store in self.stores]
-        parts += [t.contiguous().numpy().tobytes() for t in (self.index, self.targets, self.corrupted, self.boxes)]
+        parts += [t.contiguous().numpy().tobytes() for t in (self.index, self.targets)]
+        if self.corruption is not None:
+            parts.append(self.corruption.fingerprint())
         return digest(b"".join(parts) + f"{self.mean}|{self.std}".encode())
 
-    def with_corruption(self, corrupted: torch.Tensor, boxes: torch.Tensor) -> "PairDataset":
-        """The same pairs with other corruption flags and rectangles."""
-        return PairDataset(self.stores, self.index, self.targets, self.mean, self.std, corrupted, boxes)
+    def with_corruption(self, corruption: SplitCorruption) -> "PairDataset":
+        """The same pairs, corrupted as ``corruption`` says."""
+        return PairDataset(self.stores, self.index, self.targets, self.mean, self.std, corruption)
 
     def subset(self, rows: torch.Tensor) -> "PairDataset":
-        return PairDataset(self.stores, self.index[rows], self.targets[rows], self.mean, self.std,
-                           self.corrupted[rows], self.boxes[rows])
+        corruption = self.corruption.subset(rows) if self.corruption is not None else None
+        return PairDataset(self.stores, self.index[rows], self.targets[rows], self.mean, self.std, corruption)
+
+    def second_frame(self, k: int) -> np.ndarray:
+        """The second frame of pair ``k``: (C, H, W) float32 in [0, 1]."""
+        s, _, j = (int(v) for v in self.index[k])
+        return np.multiply(self.stores[s][j], np.float32(1.0 / 255.0), dtype=np.float32)
+
+    def _corrupt(self, k: int, x: torch.Tensor) -> torch.Tensor:
+        """Pair ``k``'s corruption of its (2C, H, W) intensities ``x`` (changed in place or replaced)."""
+        c = self.corruption
+        frames = x.numpy().reshape(2, x.shape[0] // 2, *x.shape[1:])
+        ctx = PairContext((*c.key, self._ids[k]), self._boxes[k], self.mean,
+                          lambda u: self.second_frame(foreign_pair(k, len(self), u)))
+        out = corrupt_pair(frames, c.names[self._kinds[k]], c.severity, ctx)
+        return torch.from_numpy(out.reshape(x.shape))
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
         s, i, j = (int(v) for v in self.index[k])
         store = self.stores[s]
         pair = np.concatenate([store[i], store[j]], 0)
         x = torch.from_numpy(pair).float().mul_(1.0 / 255.0)
+        if self._kinds[k] >= 0:
+            x = self._corrupt(k, x)
         if self.mean != 0.0 or self.std != 1.0:
             x.sub_(self.mean).div_(self.std)
-        if self.corrupted[k]:
-            c = x.shape[0] // 2
-            for f in range(2):
-                top, left, h, w = (int(v) for v in self.boxes[k, f])
-                x[f * c:(f + 1) * c, top:top + h, left:left + w] = 0.0
         return {"input": x, "target": self.targets[k], "corrupted": self.corrupted[k], "index": torch.tensor(k)}
 
 
-#: ``data.corrupt_boxes``: a rectangle drawn for each frame of a pair (the authors' code applies
+#: ``data.corrupt_boxes``: erase draws a rectangle for each frame of a pair (the authors' code applies
 #: ``RandomErasing`` to each image), or one rectangle erased from both frames.
 CORRUPT_BOXES = ("independent", "shared")
-
-
-def corruption_for(n: int, fraction: float, size: int, generator: torch.Generator,
-                   boxes: str = "independent") -> tuple[torch.Tensor, torch.Tensor]:
-    """Flags and rectangles that corrupt the last ``round(fraction * n)`` of ``n`` samples.
-
-    ``boxes``: ``"independent"`` draws a rectangle per frame, ``"shared"`` one per pair for both frames.
-    Returns: ((n,) bool corrupted, (n, 2, 4) boxes ``[top, left, h, w]`` per frame).
-    """
-    check_choice("data.corrupt_boxes", boxes, CORRUPT_BOXES)
-    n_bad = int(round(fraction * n))
-    corrupted = torch.zeros(n, dtype=torch.bool)
-    if n_bad:
-        corrupted[n - n_bad:] = True
-    drawn = random_erasing_boxes(2 * n, size, size, generator).view(n, 2, 4)
-    if boxes == "shared":
-        drawn = drawn[:, :1].expand(n, 2, 4).clone()
-    return corrupted, drawn
 
 
 # --------------------------------------------------------------------------------------------------
@@ -350,10 +363,11 @@ class ImagePairDataModule(RotationDataModule):
 
     ``__init__`` checks the options every image data module has (:class:`rotlearn.config_schema.ImageDataConfig`:
     root, image_size, reverse_pairs, mean, std, batch_size, eval_batch_size, num_workers, cache,
-    cache_dir, corrupt_fraction, corrupt_boxes, seed) and sets them as attributes. Subclasses fill
-    ``self._train`` (a PairDataset), ``self._val`` and ``self._test_splits`` (an ordered dict name ->
-    PairDataset, each clean split followed by its ``<name>_corrupted`` copy) in ``setup``, and set
-    ``self._primary_test`` to the name of the first clean test split.
+    cache_dir, corrupt_fraction, corrupt_boxes, corruption, severity, seed) and sets them as attributes.
+    Subclasses fill ``self._train`` (a PairDataset), ``self._val`` and ``self._test_splits`` (an
+    ordered dict name -> PairDataset, each clean split followed by its ``<name>_corrupted`` copy,
+    :meth:`named_test_splits`) in ``setup``, and set ``self._primary_test`` to the name of the first
+    clean test split.
     """
 
     #: How the dataset is called in messages ("KITTI") and what ``data.root`` must be.
@@ -379,6 +393,8 @@ class ImagePairDataModule(RotationDataModule):
         self.cache_dir = Path(o.cache_dir).expanduser() if o.cache_dir else default_cache_dir(self.root)
         self.corrupt_fraction = check_range("data.corrupt_fraction", o.corrupt_fraction, 0.0, 1.0)
         self.corrupt_boxes = check_choice("data.corrupt_boxes", o.corrupt_boxes, CORRUPT_BOXES)
+        self.corruption = check_corruptions(o.corruption, IMAGE_CORRUPTIONS)
+        self.severity = check_severity(o.severity)
         self.seed = int(o.seed)
         self._train: PairDataset | None = None
         self._val: PairDataset | None = None
@@ -435,16 +451,20 @@ class ImagePairDataModule(RotationDataModule):
     def test_dataloaders(self) -> dict[str, DataLoader]:
         return {k: self._loader(v, self.eval_batch_size, shuffle=False) for k, v in self.test_datasets().items()}
 
-
-def named_test_splits(name: str, clean: PairDataset, corrupt_fraction: float, size: int,
-                      generator: torch.Generator, boxes: str = "independent") -> dict[str, PairDataset]:
-    """``{name: clean}``, plus ``{name + "_corrupted": ...}`` when ``corrupt_fraction > 0``
-    (rectangles per :func:`corruption_for`'s ``boxes``)."""
-    out = {name: clean}
-    if corrupt_fraction > 0:
-        corrupted, boxes = corruption_for(len(clean), corrupt_fraction, size, generator, boxes)
-        out[f"{name}_corrupted"] = clean.with_corruption(corrupted, boxes)
-    return out
+    def named_test_splits(self, name: str, clean: PairDataset, *stream: int) -> dict[str, PairDataset]:
+        """``{name: clean}``, plus, when ``corrupt_fraction > 0``, ``{name + "_corrupted": ...}``: the
+        last ``round(corrupt_fraction * n)`` of the ``n`` pairs corrupted, ``data.corruption``'s types
+        cycled over them in order, at ``data.severity``, seeded by ``(seed, *stream)``."""
+        out = {name: clean}
+        if self.corrupt_fraction > 0:
+            n = len(clean)
+            corrupted = torch.arange(n) >= n - int(round(self.corrupt_fraction * n))
+            boxes = erase_boxes(n, self.image_size, self.severity, stream_generator(self.seed, *stream),
+                                shared=self.corrupt_boxes == "shared")
+            corruption = SplitCorruption(self.corruption, self.severity, cycled_kinds(corrupted, len(self.corruption)),
+                                         boxes, torch.arange(n), (self.seed, *stream))
+            out[f"{name}_corrupted"] = clean.with_corruption(corruption)
+        return out
 
 
 def normalise_seq_id(key: str, value, width: int = 2) -> str:

@@ -17,9 +17,11 @@ Splits: training pairs from ``train_seqs`` (default: the paper's 00, 02, 05, 06,
 without ``test_seq``); validation and test pairs from ``test_seq`` (validation: every
 ``val_stride``-th test pair, clean; the paper reports the test sequence).
 
-Corruption (OOD study): with ``corrupt_fraction = f > 0`` the last ``round(f n)`` of the ``n`` test
-pairs are erased by random rectangles (value 0, area 0.25-0.5, aspect 0.33-3) drawn from the seed:
-with ``corrupt_boxes="independent"`` (default, as the authors' code, which applies ``RandomErasing``
+Corruption (OOD study, shift benchmark): with ``corrupt_fraction = f > 0`` the last ``round(f n)`` of
+the ``n`` test pairs are corrupted by ``corruption`` at ``severity`` (:mod:`rotlearn.data.corruptions`;
+a list cycles its types over the corrupted pairs). The default, ``erase`` at severity 3, is the
+paper's: random rectangles (value 0, area 0.25-0.5, aspect 0.33-3) drawn from the seed, with
+``corrupt_boxes="independent"`` (default, as the authors' code, which applies ``RandomErasing``
 to each image) one rectangle per frame, with ``"shared"`` the same rectangle on both frames. API:
 
 - ``dm.test_dataloader()``: the clean test pairs, whatever ``corrupt_fraction``; every batch has
@@ -50,7 +52,7 @@ import numpy as np
 import torch
 
 from rotlearn.config_schema import KittiConfig, take_options
-from rotlearn.data.base import DATAMODULES, check_choice, check_positive_int, stream_generator, takes_options
+from rotlearn.data.base import DATAMODULES, check_choice, check_positive_int, takes_options
 from rotlearn.data.images import (
     IMAGE_SUFFIXES,
     DataFormatError,
@@ -58,7 +60,6 @@ from rotlearn.data.images import (
     ImagePairDataModule,
     PairDataset,
     Preprocess,
-    named_test_splits,
     normalise_seq_id,
 )
 
@@ -243,8 +244,7 @@ class KittiDataModule(ImagePairDataModule):
         r, t = self._sequence_pairs(self.test_seq, reverse=False)
         clean = PairDataset(stores, r, t, mean=self.mean, std=self.std)
         self._val = clean.subset(torch.arange(0, len(clean), self.val_stride))
-        self._test_splits = named_test_splits("test", clean, self.corrupt_fraction, self.image_size,
-                                              stream_generator(self.seed, CORRUPT_STREAM), self.corrupt_boxes)
+        self._test_splits = self.named_test_splits("test", clean, CORRUPT_STREAM)
         self._primary_test = "test"  # test_dataloader(): the clean pairs
         log.info("KITTI: %d training pairs from %s, %d test pairs from %s (%d corrupted)", len(self._train),
                  ",".join(self.train_seqs), len(clean), self.test_seq, int(round(self.corrupt_fraction * len(clean))))

@@ -46,14 +46,13 @@ import numpy as np
 import torch
 
 from rotlearn.config_schema import MavConfig, take_options
-from rotlearn.data.base import DATAMODULES, check_positive_int, check_range, stream_generator, takes_options
+from rotlearn.data.base import DATAMODULES, check_positive_int, check_range, takes_options
 from rotlearn.data.images import (
     DataFormatError,
     FrameStore,
     ImagePairDataModule,
     PairDataset,
     Preprocess,
-    named_test_splits,
 )
 from rotlearn.so3 import unitquat_to_rotmat
 
@@ -332,8 +331,6 @@ class MavDataModule(ImagePairDataModule):
         self._val = datasets[self.val_split]
         self._test_splits = {}
         for i, name in enumerate(self.test_split_list):
-            self._test_splits.update(named_test_splits(name, datasets[name], self.corrupt_fraction, self.image_size,
-                                                       stream_generator(self.seed, CORRUPT_STREAM, i),
-                                                       self.corrupt_boxes))
+            self._test_splits.update(self.named_test_splits(name, datasets[name], CORRUPT_STREAM, i))
         self._primary_test = self.test_split_list[0]  # test_dataloader(): the first test split, clean
         log.info("MAV: %s", ", ".join(f"{k}: {v} pairs" for k, v in self.split_sizes.items()))

@@ -24,9 +24,16 @@ Protocol: one training iteration (batch) is one random training cloud rotated by
 ``rotations_per_batch`` (10) rotations ``Exp(a)``, ``a ~ N(0, I)``; ``batches_per_epoch`` (200) per
 epoch, drawn afresh every epoch from ``(seed, epoch, rank)``. Test: ``test_rotations`` (100)
 rotations of every held-out cloud, fixed by the seed, in batches of at most ``eval_batch_size``
-rotations of one cloud. Validation: ``val_rotations`` rotations of the first ``n_val_clouds``
-held-out clouds (the paper reports test error per epoch). Input: the original and the rotated
+rotations of one cloud. Validation (``val_source``): ``val_rotations`` rotations of each of the last
+``n_val_clouds`` training clouds (at most a tenth of them), which are then not trained on (``train``, the
+default: the split to
+choose settings on), or of the first ``n_val_clouds`` held-out clouds (``test``: the paper's per-epoch
+test curve, with every training cloud trained on; never choose settings on it). Input: the original and the rotated
 cloud side by side, ``(N, 6) = [p_i, R p_i]``; target ``R``.
+
+Shift study: with ``corrupt_fraction > 0``, ``test_corrupted`` is the test set with the last
+``round(corrupt_fraction * test_rotations)`` rotations of every cloud corrupted by ``corruption`` at
+``severity`` (:mod:`rotlearn.data.corruptions`), when read; batches carry ``corrupted`` flags.
 
 Options and defaults: :class:`rotlearn.config_schema.ShapeNetConfig`.
 """
@@ -36,7 +43,7 @@ import io
 import logging
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import torch
@@ -54,12 +61,22 @@ from rotlearn.data.base import (
     stream_generator,
     takes_options,
 )
+from rotlearn.data.corruptions import (
+    POINT_CORRUPTIONS,
+    check_corruptions,
+    check_severity,
+    corrupt_points,
+    cycled_kinds,
+    sample_rng,
+)
 from rotlearn.data.images import DataFormatError, default_cache_dir
 from rotlearn.so3 import rotvec_to_rotmat
 
 log = logging.getLogger(__name__)
 
-TRAIN_STREAM, VAL_STREAM, TEST_STREAM, MESH_STREAM = 0, 1, 2, 4
+TRAIN_STREAM, VAL_STREAM, TEST_STREAM, CORRUPT_STREAM, MESH_STREAM = 0, 1, 2, 3, 4
+#: data.val_source options: training clouds held out from training, or held-out test clouds (the paper's curve).
+VAL_SOURCES = ("train", "test")
 POINT_SUFFIXES = (".pts", ".xyz")
 MESH_SUFFIXES = (".obj", ".off", ".ply")
 SHAPENET_MESH = Path("models") / "model_normalized.obj"
@@ -112,6 +129,12 @@ class Clouds:
 
     def __getitem__(self, i: int) -> torch.Tensor:
         return self.points[self.offsets[i]:self.offsets[i + 1]]
+
+    def subset(self, indices) -> "Clouds":
+        """The clouds at ``indices`` (in that order)."""
+        idx = list(indices)
+        parts = [self[i] for i in idx]
+        return Clouds(torch.cat(parts) if parts else self.points[:0], self.sizes[idx], [self.files[i] for i in idx])
 
     def truncated(self, n_points: int | None) -> "Clouds":
         """The first ``n_points`` of every cloud, or (``None``) the first half of each."""
@@ -233,11 +256,22 @@ class _TrainEpoch(EpochStream):
             yield {"input": rotated_pairs(m.train_clouds[int(clouds[b])], R[b]), "target": R[b]}
 
 
-class _FixedRotations(Dataset):
-    """Item ``k``: up to ``chunk`` of the fixed rotations of one cloud, as one batch."""
+class CloudCorruption(NamedTuple):
+    """How a test set's samples are corrupted: ``kinds`` (n_clouds, n_rot) int64, an index into
+    ``names`` (-1: clean); sample ``i`` (cloud-major) draws from ``sample_rng(key, i)``."""
 
-    def __init__(self, clouds: Clouds, R: torch.Tensor, chunk: int):
-        self.clouds, self.R = clouds, R  # R: (n_clouds, n_rot, 3, 3)
+    names: tuple[str, ...]
+    severity: int
+    kinds: torch.Tensor
+    key: tuple[int, ...]
+
+
+class _FixedRotations(Dataset):
+    """Item ``k``: up to ``chunk`` of the fixed rotations of one cloud, as one batch (with
+    ``corruption``, its corrupted samples corrupted when read, and ``corrupted`` flags)."""
+
+    def __init__(self, clouds: Clouds, R: torch.Tensor, chunk: int, corruption: CloudCorruption | None = None):
+        self.clouds, self.R, self.corruption = clouds, R, corruption  # R: (n_clouds, n_rot, 3, 3)
         per = -(-R.shape[1] // chunk)
         self.items = [(c, j * chunk, min((j + 1) * chunk, R.shape[1])) for c in range(R.shape[0]) for j in range(per)]
 
@@ -250,8 +284,17 @@ class _FixedRotations(Dataset):
         c, a, b = self.items[k]
         R = self.R[c, a:b]
         first = c * self.R.shape[1] + a
-        return {"input": rotated_pairs(self.clouds[c], R), "target": R, "cloud": torch.full((b - a,), c),
-                "index": torch.arange(first, first + b - a)}
+        batch = {"input": rotated_pairs(self.clouds[c], R), "target": R, "cloud": torch.full((b - a,), c),
+                 "index": torch.arange(first, first + b - a)}
+        if self.corruption is not None:
+            names, severity, kinds, key = self.corruption
+            kinds = kinds[c, a:b]
+            x = batch["input"]
+            for r in torch.nonzero(kinds >= 0).flatten().tolist():
+                rng = sample_rng(key, first + r)
+                x[r] = torch.from_numpy(corrupt_points(x[r].numpy(), names[int(kinds[r])], severity, rng))
+            batch["corrupted"] = kinds >= 0
+        return batch
 
 
 @DATAMODULES.register("shapenet")
@@ -277,11 +320,17 @@ class ShapeNetDataModule(RotationDataModule):
         self.val_rotations = check_positive_int("data.val_rotations", o.val_rotations)
         self.n_val_clouds = None if o.n_val_clouds is None else check_positive_int("data.n_val_clouds", o.n_val_clouds)
         self.eval_batch_size = check_positive_int("data.eval_batch_size", o.eval_batch_size)
+        if o.val_source not in VAL_SOURCES:
+            raise ValueError(f"data.val_source={o.val_source!r} is not valid; allowed: {', '.join(VAL_SOURCES)}")
+        self.val_source = o.val_source
         self.mesh_points = check_positive_int("data.mesh_points", o.mesh_points)
         self.normalize_meshes = bool(o.normalize_meshes)
         self.test_fraction = check_range("data.test_fraction", o.test_fraction, 0.0, 1.0, low_open=True, high_open=True)
         self.cache_dir = (Path(o.cache_dir).expanduser() if o.cache_dir else default_cache_dir(self.root)) if o.cache else None
         self.seed = int(o.seed)
+        self.corrupt_fraction = check_range("data.corrupt_fraction", o.corrupt_fraction, 0.0, 1.0)
+        self.corruption = check_corruptions(o.corruption, POINT_CORRUPTIONS)
+        self.severity = check_severity(o.severity)
         self.layout, self.train_files, self.test_files = detect_layout(self.root)
         if self.layout != "benchmark":
             self.train_files, self.test_files = split_by_hash(self.train_files, self.root, self.test_fraction)
@@ -318,11 +367,22 @@ class ShapeNetDataModule(RotationDataModule):
             n = len(self.train_files)
             full_train = Clouds(everything.points[:n * self.mesh_points], everything.sizes[:n], self.train_files)
             full_test = Clouds(everything.points[n * self.mesh_points:], everything.sizes[n:], self.test_files)
-        self.train_clouds = full_train.truncated(self.n_points)
+        train_clouds = full_train.truncated(self.n_points)
         self.test_clouds = full_test.truncated(self.n_points)
         g = stream_generator(self.seed, TEST_STREAM)
         self._test_R = rotvec_to_rotmat(torch.randn(len(self.test_clouds), self.test_rotations, 3, generator=g))
-        n_val = len(self.test_clouds) if self.n_val_clouds is None else min(self.n_val_clouds, len(self.test_clouds))
+        if self.val_source == "train":  # the last n_val_clouds training clouds, never trained on
+            cap = max(1, len(train_clouds) // 10)  # at most a tenth of the training clouds
+            n_val = cap if self.n_val_clouds is None else min(self.n_val_clouds, cap)
+            if len(train_clouds) < 2:
+                raise DataFormatError(f"data.val_source=train needs at least 2 training clouds, {self.root} has "
+                                      f"{len(train_clouds)}")
+            self.train_clouds = train_clouds.subset(range(len(train_clouds) - n_val))
+            self.val_clouds = train_clouds.subset(range(len(train_clouds) - n_val, len(train_clouds)))
+        else:  # the first n_val_clouds held-out test clouds, other rotations than the test's
+            self.train_clouds = train_clouds
+            n_val = len(self.test_clouds) if self.n_val_clouds is None else min(self.n_val_clouds, len(self.test_clouds))
+            self.val_clouds = self.test_clouds.subset(range(n_val))
         g = stream_generator(self.seed, VAL_STREAM)
         self._val_R = rotvec_to_rotmat(torch.randn(n_val, self.val_rotations, 3, generator=g))
         log.info("ShapeNet (%s layout): %d training and %d held-out clouds, %d-%d points each", self.layout,
@@ -342,11 +402,12 @@ class ShapeNetDataModule(RotationDataModule):
         """Identifies the training stream: the training clouds, the protocol and the seed."""
         self.setup()
         return digest(stat_digest(self.train_files), self.layout, str(self.n_points), str(self.rotations_per_batch),
-                      str(self.batches_per_epoch), str(self.mesh_points), str(self.normalize_meshes), str(self.seed))
+                      str(self.batches_per_epoch), str(self.mesh_points), str(self.normalize_meshes), str(self.seed),
+                      self.val_source, str(self.n_val_clouds))
 
     def val_dataloader(self) -> DataLoader:
         self.setup()
-        return DataLoader(_FixedRotations(self.test_clouds, self._val_R, self.eval_batch_size), batch_size=None)
+        return DataLoader(_FixedRotations(self.val_clouds, self._val_R, self.eval_batch_size), batch_size=None)
 
     def test_dataloader(self) -> DataLoader:
         self.setup()
@@ -354,7 +415,19 @@ class ShapeNetDataModule(RotationDataModule):
 
     @property
     def test_split_names(self) -> list[str]:
-        return ["test"]
+        return ["test", "test_corrupted"] if self.corrupt_fraction > 0 else ["test"]
 
     def test_dataloaders(self) -> dict[str, DataLoader]:
-        return {"test": self.test_dataloader()}
+        """``{"test": ...}``, plus, when ``corrupt_fraction > 0``, ``"test_corrupted"``: the same samples,
+        the last ``round(corrupt_fraction * test_rotations)`` rotations of every cloud corrupted
+        (``corruption``'s types cycled over them, cloud-major) at ``severity``."""
+        loaders = {"test": self.test_dataloader()}
+        if self.corrupt_fraction > 0:
+            n_rot = self.test_rotations
+            last = torch.arange(n_rot) >= n_rot - round(self.corrupt_fraction * n_rot)
+            corrupted = last.expand(len(self._test_R), n_rot)
+            corruption = CloudCorruption(self.corruption, self.severity, cycled_kinds(corrupted, len(self.corruption)),
+                                         (self.seed, CORRUPT_STREAM))
+            loaders["test_corrupted"] = DataLoader(_FixedRotations(self.test_clouds, self._test_R, self.eval_batch_size,
+                                                                   corruption), batch_size=None)
+        return loaders

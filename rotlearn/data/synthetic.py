@@ -27,6 +27,14 @@ from rotlearn.data.base import (
     stream_generator,
     takes_options,
 )
+from rotlearn.data.corruptions import (
+    POINT_CORRUPTIONS,
+    check_corruptions,
+    check_severity,
+    corrupt_points,
+    cycled_kinds,
+    sample_rng,
+)
 from rotlearn.so3 import normalize, random_rotmat_bounded
 
 TRAIN_STREAM, VAL_STREAM, TEST_STREAM, CORRUPT_STREAM = 0, 1, 2, 3
@@ -73,8 +81,11 @@ class WahbaDataModule(RotationDataModule):
     Options (keywords; those not given take their defaults): :class:`rotlearn.config_schema.SyntheticConfig`.
     ``sigma``: a noise std (>= 0), or a range ``[lo, hi]`` (0 < lo <= hi) drawn per problem
     log-uniformly, so that uncertainty varies across samples. ``corrupt_fraction``: for the OOD study,
-    the fraction of test problems (the last ones) that the ``test_corrupted`` split redraws with noise
-    ``corrupt_sigma`` (same rotations and ``u_i``).
+    the fraction of test problems (the last ones) that the ``test_corrupted`` split corrupts with
+    ``corruption`` (a list cycles its types over them, :func:`~rotlearn.data.corruptions.cycled_kinds`):
+    ``sigma`` (default) redraws the ``v_i`` with noise ``corrupt_sigma`` (same rotations and ``u_i``);
+    a point corruption (:mod:`rotlearn.data.corruptions`, at ``severity``) corrupts the ``v_i`` (the
+    rotated cloud; dropout and partial remove whole rows).
     """
 
     def __init__(self, **options: Any):
@@ -99,6 +110,8 @@ class WahbaDataModule(RotationDataModule):
         self.eval_batch_size = check_positive_int("data.eval_batch_size", o.eval_batch_size)
         self.corrupt_fraction = check_range("data.corrupt_fraction", o.corrupt_fraction, 0.0, 1.0)
         self.corrupt_sigma = check_range("data.corrupt_sigma", o.corrupt_sigma, 0.0, float("inf"), low_open=True)
+        self.corruption = check_corruptions(o.corruption, POINT_CORRUPTIONS, extra=("sigma",))
+        self.severity = check_severity(o.severity)
         self.seed = int(o.seed)
         self.input_shape = (self.matches_per_rotation, 6)
         self._val: TensorDictDataset | None = None
@@ -114,15 +127,23 @@ class WahbaDataModule(RotationDataModule):
             self._test = self._fixed_set(TEST_STREAM, self.n_test)
 
     def _corrupted_test_set(self) -> TensorDictDataset:
+        """The test problems, the last ``corrupt_fraction`` corrupted; ``sigma``: ``corrupt_sigma`` where
+        the ``sigma`` type redrew the noise, the problem's own elsewhere."""
         t = self._test.tensors
         n = len(self._test)
         corrupted = torch.arange(n) >= n - round(self.corrupt_fraction * n)
+        kinds = cycled_kinds(corrupted, len(self.corruption))
+        redrawn = corrupted & torch.tensor([c == "sigma" for c in self.corruption])[kinds.clamp(min=0)]
         g = stream_generator(self.seed, CORRUPT_STREAM)
         u = t["input"][..., :3]
         noisy = u @ t["target"].mT + self.corrupt_sigma * torch.randn(u.shape, generator=g, dtype=u.dtype)
-        v = torch.where(corrupted[:, None, None], noisy, t["input"][..., 3:])
-        sigma = torch.where(corrupted, torch.full_like(t["sigma"], self.corrupt_sigma), t["sigma"])
-        return TensorDictDataset(input=torch.cat([u, v], -1), target=t["target"], sigma=sigma, corrupted=corrupted)
+        x = torch.cat([u, torch.where(redrawn[:, None, None], noisy, t["input"][..., 3:])], -1)
+        for k in torch.nonzero(corrupted & ~redrawn).flatten().tolist():
+            name = self.corruption[int(kinds[k])]
+            rng = sample_rng((self.seed, CORRUPT_STREAM), k)
+            x[k] = torch.from_numpy(corrupt_points(x[k].numpy(), name, self.severity, rng))
+        sigma = torch.where(redrawn, torch.full_like(t["sigma"], self.corrupt_sigma), t["sigma"])
+        return TensorDictDataset(input=x, target=t["target"], sigma=sigma, corrupted=corrupted)
 
     def test_dataloaders(self) -> dict[str, DataLoader]:
         """``{"test": ...}``, plus ``"test_corrupted"`` (flags in ``"corrupted"``) when ``corrupt_fraction > 0``."""

@@ -25,11 +25,17 @@ class PointNet(nn.Module):
         fused_pool: compute the last per-point layer and the max-pool as one fused op with a sparse
             backward (``rotlearn.models.fused``: the same function, several times faster on CPU);
             False runs ``nn.Linear`` then ``max``.
+        dropout: probability of ``nn.Dropout`` before each hidden head layer (on the pooled features
+            and between hidden layers), in [0, 1); 0 (default, the paper): no dropout modules, the
+            same parameters (and names) and outputs as without the option.
     """
 
     def __init__(self, out_dim: int, input_shape: tuple[int, ...], point_channels=POINTNET_POINT_CHANNELS,
-                 head_channels=POINTNET_HEAD_CHANNELS, fused_pool: bool = PointNetConfig.fused_pool):
+                 head_channels=POINTNET_HEAD_CHANNELS, fused_pool: bool = PointNetConfig.fused_pool,
+                 dropout: float = PointNetConfig.dropout):
         super().__init__()
+        if not 0.0 <= dropout < 1.0:
+            raise ValueError(f"model.dropout={dropout!r} is not valid; it must be in [0, 1)")
         self.fused_pool = bool(fused_pool)
         if len(input_shape) != 2:
             raise ValueError(f"PointNet needs point data of shape (N, channels), got input_shape {tuple(input_shape)}")
@@ -44,6 +50,8 @@ class PointNet(nn.Module):
         self.point_mlp = nn.Sequential(*layers)
         head: list[nn.Module] = []
         for c in head_channels:
+            if dropout > 0:
+                head.append(nn.Dropout(dropout))
             head += [nn.Linear(width, c), PReLU()]
             width = c
         head.append(nn.Linear(width, out_dim))

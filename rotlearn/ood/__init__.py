@@ -1,4 +1,5 @@
-"""OOD rejection: dispersion thresholding (DT), the autoencoder baseline (AE), and their metrics."""
+"""OOD rejection: dispersion thresholding (DT, two-sided DT), the belief's entropy, the autoencoder
+baseline (AE), the epistemic baselines (deep ensemble, MC dropout), and their metrics."""
 from rotlearn.ood.methods import OOD_METHODS, OODMethod, build_ood_method
 from rotlearn.ood.metrics import auroc, quantile_threshold, rejection_metrics, risk_coverage
 

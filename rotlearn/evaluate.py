@@ -45,7 +45,15 @@ from rotlearn.artifacts import (
 from rotlearn.calibration import check_calibration, fit_temperature
 from rotlearn.metrics import calibration_curve, calibration_error, error_summary
 from rotlearn.module import HDR_SAMPLES, RotationModule
-from rotlearn.ood import OOD_METHODS, OODMethod, build_ood_method, quantile_threshold, rejection_metrics, risk_coverage
+from rotlearn.ood import (
+    OOD_METHODS,
+    OODMethod,
+    aurc,
+    build_ood_method,
+    quantile_threshold,
+    rejection_metrics,
+    risk_coverage,
+)
 
 log = logging.getLogger(__name__)
 
@@ -141,6 +149,7 @@ def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[
     metrics[error_key(split, "corrupted_pct")] = 100.0 * float(corrupted.float().mean())
     for method, qs in methods:
         scores = res[f"score/{method.name}"]
+        metrics[ood_key(split, method.name, "aurc")] = aurc(scores, res["err_deg"])
         for i, (q, thr) in enumerate(zip(qs, thresholds[method.name])):
             for key, value in rejection_metrics(scores, thr, res["err_deg"], corrupted).items():
                 if key != "threshold":

@@ -154,3 +154,27 @@ def reported_splits(runs: list[dict[str, Any]]) -> list[str]:
         if names:
             break
     return names
+
+
+def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tuple[str, list[list[Any]]]:
+    """The shift benchmark: per OOD method and run (``data.corruption`` x ``data.severity``), the AUROC of
+    corrupted against clean samples and the AURC (deg) on ``split``, and the clean kept % on ``test``
+    at the method's threshold. An AUROC below 0.5 (the score ranks corrupted samples as *more*
+    trusted) is marked ``<chance``."""
+    methods = sorted({k.method for r in runs for k in map(parse_key, r) if k is not None and k.method
+                      and k.split == split and k.metric == "auroc" and k.q is None})
+    shifts = sorted({(str(_get(r["_cfg"], "data.corruption")), int(_get(r["_cfg"], "data.severity") or 0)) for r in runs})
+    lines = ["| method | corruption | severity | AUROC | AURC (deg) | clean kept % |", "|---|---|---:|---:|---:|---:|"]
+    rows = []
+    for method in methods:
+        for corruption, severity in shifts:
+            run = next((r for r in runs if (str(_get(r["_cfg"], "data.corruption")),
+                                            int(_get(r["_cfg"], "data.severity") or 0)) == (corruption, severity)), None)
+            if run is None or f"{split}/{method}/auroc" not in run:
+                continue
+            a, c, k = (run.get(f"{split}/{method}/auroc"), run.get(f"{split}/{method}/aurc"),
+                       run.get(f"test/{method}/kept_pct"))
+            mark = " <chance" if isinstance(a, float) and a < 0.5 else ""
+            lines.append(f"| {method} | {corruption} | {severity} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")
+            rows.append([method, corruption, severity, a, c, k])
+    return "\n".join(lines), rows

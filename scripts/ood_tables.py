@@ -6,8 +6,11 @@
     python scripts/ood_tables.py outputs/mav_fig8/multiruns/<time> --splits       # the MAV study
     python train.py experiment=belief_synthetic
     python scripts/ood_tables.py outputs/belief_synthetic/multiruns/<time> --belief  # log-likelihood, calibration, AUROC
+    python eval.py -m ckpt_path=<run>/checkpoints/last.ckpt ood=all data.corrupt_fraction=0.5 \
+        data.corruption=noise,outliers,dropout,partial data.severity=1,3,5
+    python scripts/ood_tables.py outputs/eval/multiruns/<time> --shift     # AUROC / AURC per method x shift
 
-Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, or belief.md/.csv) into the directory
+Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, belief.md/.csv, shift.md/.csv) into the directory
 (or --out).
 """
 import argparse
@@ -16,7 +19,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rotlearn.paper_tables import BELIEF_COLUMNS, BELIEF_LABELS, belief_table, reported_splits, split_table, table1  # noqa: E402
+from rotlearn.paper_tables import (  # noqa: E402
+    BELIEF_COLUMNS,
+    BELIEF_LABELS,
+    belief_table,
+    reported_splits,
+    shift_table,
+    split_table,
+    table1,
+)
 from rotlearn.plots import plot_fig8, plot_split_errors  # noqa: E402
 from rotlearn.results import collect_runs, write_csv  # noqa: E402
 
@@ -29,6 +40,9 @@ def main() -> int:
                         help="one column pair per test split (MAV study) instead of Table I's layout")
     parser.add_argument("--belief", action="store_true",
                         help="point error, log-likelihood, calibration error and OOD AUROCs per run (belief study)")
+    parser.add_argument("--shift", action="store_true",
+                        help="AUROC / AURC / clean kept %% per OOD method x data.corruption x data.severity (an eval.py "
+                             "sweep over corruptions)")
     parser.add_argument("--seqs", default="00,02,05", help="Table I: the test sequences, comma-separated")
     args = parser.parse_args()
 
@@ -38,7 +52,11 @@ def main() -> int:
         return 1
     out = args.out or args.root
     out.mkdir(parents=True, exist_ok=True)
-    if args.belief:
+    if args.shift:
+        text, rows = shift_table(runs)
+        header = ["method", "corruption", "severity", "auroc", "aurc_deg", "clean_kept_pct"]
+        name = "shift"
+    elif args.belief:
         text, rows = belief_table(runs)
         header = [*BELIEF_LABELS, *[key.format(belief="belief") for _, key in BELIEF_COLUMNS]]
         name = "belief"

@@ -292,11 +292,20 @@ def check_mav_fig8_demo(c):
 
 def check_shapenet_fig5(c):
     assert c["choices"]["data"] == "shapenet" and c["model"]["name"] == "pointnet"
-    assert swept(c, "rep") == ["quat", "6D", "A"] and swept(c, "seed") == ["range(10)"]
+    assert swept(c, "rep") == ["quat", "6D", "A", "svd9"] and swept(c, "seed") == ["range(10)"]
     assert c["optim"]["lr_range"] == [1e-4, 1e-3]
     assert (c["trainer"]["max_epochs"], c["data"]["batches_per_epoch"]) == (150, 200)
     assert (c["data"]["rotations_per_batch"], c["data"]["test_rotations"]) == (10, 100)
     assert c["data"]["n_points"] is None  # the first half of each cloud's points
+    assert c["data"]["val_source"] == "test"  # every training cloud trained on, as the authors
+
+
+def check_shapenet_recipe(c):
+    assert c["choices"]["data"] == "shapenet" and c["hydra"]["mode"] != "MULTIRUN"  # one run per call
+    assert (c["trainer"]["max_epochs"], c["data"]["batches_per_epoch"], c["data"]["rotations_per_batch"]) == (150, 200, 10)
+    assert (c["data"]["test_rotations"], c["data"]["n_points"], c["data"]["val_source"]) == (100, None, "test")
+    assert c["choices"]["scheduler"] == "onecycle" and c["optim"]["lr"] == 1e-2 and c["optim"]["lr_range"] is None
+    assert c["trainer"]["gradient_clip_val"] == 1.0
 
 
 def check_wahba_fig3(c):

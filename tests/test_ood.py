@@ -170,3 +170,13 @@ def test_dt_needs_A(cfg_factory):
 def test_ae_needs_images(cfg_factory):
     with pytest.raises(ValueError, match="ood=ae needs image data"):
         train(cfg_factory(["ood=ae"]))
+
+
+def test_aurc_on_a_hand_computed_example():
+    from rotlearn.ood import aurc
+
+    err = torch.tensor([6.0, 1.0, 2.0])
+    # trusted first: 1 (score .1), then 2, then 6: mean errors 1, 1.5, 3 over coverages 1/3, 2/3, 1
+    assert aurc(torch.tensor([0.3, 0.1, 0.2]), err) == pytest.approx((1 + 1.5 + 3) / 3)
+    # the reverse order is the worst: 6, 4, 3
+    assert aurc(torch.tensor([0.1, 0.3, 0.2]), err) == pytest.approx((6 + 4 + 3) / 3)

@@ -83,3 +83,20 @@ def test_split_and_belief_tables(tmp_path):
     belief = (sweep / "belief.md").read_text()
     assert "| mav | A | bingham | 0 | none | 2.000 | - | - | -2.000 | 0.100 | - | 0.900 | - |" in belief
     assert "| mav | A | chordal | 0 | temperature (x40) | 1.000 | - | - | 1.500 | - | - | 0.900 | - |" in belief
+
+
+def test_shift_table_per_method_and_corruption(tmp_path):
+    sweep = tmp_path / "shift"
+    for i, (corruption, severity, auroc) in enumerate((("noise", 1, 0.42), ("noise", 5, 0.99), ("blur", 3, 0.8))):
+        m = {"rep": "A", "data": "kitti", "seed": 0, "test/dt/kept_pct": 75.0, "test_corrupted/dt/auroc": auroc,
+             "test_corrupted/dt/aurc": 1.0 + i, "test_corrupted/entropy/auroc": 0.5}
+        write_run(sweep / str(i), {"rep": {"name": "A"}, "data": {"name": "kitti", "corruption": corruption,
+                                                                  "severity": severity}}, m)
+    proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--shift"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    text = (sweep / "shift.md").read_text()
+    assert "| dt | noise | 1 | 0.420 <chance | 1.000 | 75.0 |" in text  # worse than chance is named
+    assert "| dt | noise | 5 | 0.990 | 2.000 | 75.0 |" in text and "| dt | blur | 3 | 0.800 | 3.000 | 75.0 |" in text
+    assert "| entropy | blur | 3 | 0.500 | - | - |" in text
+    assert (sweep / "shift.csv").read_text().startswith("method,corruption,severity,auroc,aurc_deg,clean_kept_pct")

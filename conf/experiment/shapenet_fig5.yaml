@@ -1,6 +1,6 @@
 # @package _global_
-# Fig. 5 of the paper (ShapeNet airplanes, section VI-B): 10 trials per representation, learning
-# rate log-uniform in [1e-4, 1e-3] (drawn per seed, so each seed gives the three representations the
+# Fig. 5 of the paper (ShapeNet airplanes, section VI-B; svd9 added): 10 trials per representation, learning
+# rate log-uniform in [1e-4, 1e-3] (drawn per seed, so each seed gives the four representations the
 # same rate), 150 epochs of 200 iterations (one random cloud x 10 rotations Exp(a), a ~ N(0, I));
 # test: 100 rotations of each of the 400 held-out clouds.
 # `python train.py experiment=shapenet_fig5 data.root=/path/to/shapenet_airplane`
@@ -26,5 +26,5 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:
-      rep: quat,6D,A
+      rep: quat,6D,A,svd9
       seed: range(10)

@@ -1,7 +1,7 @@
 """OOD rejection: dispersion thresholding (DT, two-sided DT), the belief's entropy, the autoencoder
 baseline (AE), the epistemic baselines (deep ensemble, MC dropout), and their metrics."""
 from rotlearn.ood.methods import OOD_METHODS, OODMethod, build_ood_method
-from rotlearn.ood.metrics import auroc, quantile_threshold, rejection_metrics, risk_coverage
+from rotlearn.ood.metrics import aurc, auroc, quantile_threshold, rejection_metrics, risk_coverage
 
-__all__ = ["OOD_METHODS", "OODMethod", "build_ood_method", "auroc", "quantile_threshold", "rejection_metrics",
+__all__ = ["OOD_METHODS", "OODMethod", "build_ood_method", "aurc", "auroc", "quantile_threshold", "rejection_metrics",
            "risk_coverage"]

@@ -68,3 +68,11 @@ def risk_coverage(scores: torch.Tensor, err_deg: torch.Tensor) -> tuple[torch.Te
     e = err_deg[order].double()
     k = torch.arange(1, len(e) + 1, dtype=torch.float64)
     return k / len(e), torch.cumsum(e, 0) / k
+
+
+def aurc(scores: torch.Tensor, err_deg: torch.Tensor) -> float:
+    """Area under the risk-coverage curve (degrees): the mean, over coverages ``k / N``, of the mean error
+    of the ``k`` most trusted samples. Lower is better; ordering by the error itself gives the minimum."""
+    if len(scores) == 0:
+        return float("nan")
+    return float(risk_coverage(scores, err_deg)[1].mean())

@@ -6,10 +6,13 @@ A row is a representation alone (every sample kept) or a representation with an 
 """
 from __future__ import annotations
 
+import json
 import math
+import statistics
 from typing import Any
 
 from rotlearn.artifacts import CALIBRATED, CALIBRATION_SCALE_KEY, parse_key
+from rotlearn.config_schema import SCHEMAS, schema_defaults
 from rotlearn.results import _get
 
 #: Table I of the paper (section VI-C): (seq, row) -> (normal err, normal kept %,
@@ -178,3 +181,58 @@ def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tu
             lines.append(f"| {method} | {corruption} | {severity} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")
             rows.append([method, corruption, severity, a, c, k])
     return "\n".join(lines), rows
+
+
+def _flatten(cfg: Any, prefix: str = "") -> dict[str, str]:
+    if not isinstance(cfg, dict):
+        return {prefix: json.dumps(cfg)}
+    out: dict[str, str] = {}
+    for k, v in cfg.items():
+        out.update(_flatten(v, f"{prefix}{k}."if isinstance(v, dict) else f"{prefix}{k}"))
+    return out
+
+
+def _with_defaults(cfg: dict[str, Any]) -> dict[str, Any]:
+    """A run's config with the schema defaults of its groups filled in (a run written before an option
+    existed compares equal to one that has it at its default)."""
+    out = dict(cfg)
+    for group, schemas in SCHEMAS.items():
+        node = cfg.get(group)
+        if isinstance(node, dict) and node.get("name") in schemas:
+            out[group] = {**schema_defaults(schemas[node["name"]]), **node}
+    return out
+
+
+def differing_config_keys(runs: list[dict[str, Any]]) -> list[str]:
+    """Config keys (dotted) whose values differ between runs, leaving out seeds, the run's own paths
+    (callbacks, logger, trainer.default_root_dir) and Hydra's keys."""
+    flat = [_flatten(_with_defaults(r["_cfg"])) for r in runs]
+    keys = sorted({k for f in flat for k in f})
+    skip = ("paths.", "hydra.", "task_name", "callbacks.", "logger.", "trainer.default_root_dir")
+    return [k for k in keys if not k.startswith(skip) and k != "seed" and not k.endswith(".seed")
+            and len({f.get(k) for f in flat}) > 1]
+
+
+def belief_summary(runs: list[dict[str, Any]]) -> str:
+    """The belief table averaged over seeds: one row per setting (the config keys that differ between
+    the runs, seeds aside) and calibration, each cell ``mean (sd)`` over the setting's runs."""
+    keys = differing_config_keys(runs)
+    groups: dict[tuple, list[dict[str, Any]]] = {}
+    for run in runs:
+        flat = _flatten(_with_defaults(run["_cfg"]))
+        groups.setdefault(tuple(flat.get(k, "null") for k in keys), []).append(run)
+    lines = ["| setting | calibration | seeds | " + " | ".join(h for h, _ in BELIEF_COLUMNS) + " |",
+             "|---" * (3 + len(BELIEF_COLUMNS)) + "|"]
+    for values, group in sorted(groups.items()):
+        label = ", ".join(f"{k}={json.loads(v)}" for k, v in zip(keys, values)) or "-"
+        variants = [("none", "test")]
+        if all(CALIBRATION_SCALE_KEY in r for r in group):
+            variants.append(("temperature", f"test/{CALIBRATED}"))
+        for calibration, belief in variants:
+            cells = []
+            for _, key in BELIEF_COLUMNS:
+                v = [r[key.format(belief=belief)] for r in group if isinstance(r.get(key.format(belief=belief)), float)]
+                cells.append("-" if not v else f"{statistics.fmean(v):.3f}" if len(v) == 1
+                             else f"{statistics.fmean(v):.3f} ({statistics.stdev(v):.3f})")
+            lines.append(f"| {label} | {calibration} | {len(group)} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)

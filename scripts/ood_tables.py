@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rotlearn.paper_tables import (  # noqa: E402
     BELIEF_COLUMNS,
     BELIEF_LABELS,
+    belief_summary,
     belief_table,
     reported_splits,
     shift_table,
@@ -58,6 +59,7 @@ def main() -> int:
         name = "shift"
     elif args.belief:
         text, rows = belief_table(runs)
+        text = f"Mean (sd) over seeds:\n\n{belief_summary(runs)}\n\nPer run:\n\n{text}"
         header = [*BELIEF_LABELS, *[key.format(belief="belief") for _, key in BELIEF_COLUMNS]]
         name = "belief"
     elif args.splits:

@@ -100,3 +100,19 @@ def test_shift_table_per_method_and_corruption(tmp_path):
     assert "| dt | noise | 5 | 0.990 | 2.000 | 75.0 |" in text and "| dt | blur | 3 | 0.800 | 3.000 | 75.0 |" in text
     assert "| entropy | blur | 3 | 0.500 | - | - |" in text
     assert (sweep / "shift.csv").read_text().startswith("method,corruption,severity,auroc,aurc_deg,clean_kept_pct")
+
+
+def test_belief_summary_averages_seeds_per_setting():
+    from rotlearn.paper_tables import belief_summary
+
+    runs = []
+    for seed, err in ((0, 1.0), (1, 3.0)):
+        for conc, ll in (("linear", 5.0), ("log", 7.0)):
+            cfg = {"seed": seed, "rep": {"name": "A", "concentration": conc}, "loss": {"name": "nll"},
+                   "callbacks": {"path": f"/runs/{seed}{conc}"}}
+            runs.append({"_cfg": cfg, "test/err_mean_deg": err, "test/log_likelihood": ll + seed})
+    runs.append({"_cfg": {"seed": 2, "rep": {"name": "A"}, "loss": {"name": "nll"}},  # written before the option:
+                 "test/err_mean_deg": 2.0, "test/log_likelihood": 6.0})           # its schema default, linear
+    text = belief_summary(runs)
+    assert "| rep.concentration=linear | none | 3 | 2.000 (1.000) | - | - | 5.667 (0.577) |" in text
+    assert "| rep.concentration=log | none | 2 | 2.000 (1.414) | - | - | 7.500 (0.707) |" in text

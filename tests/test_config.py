@@ -222,7 +222,10 @@ def experiment(name: str) -> dict:
 
 def check_belief_synthetic(c):
     assert c["choices"]["data"] == "synthetic" and c["rep"]["name"] == "A" and c["ood"]["name"] == "all"
-    assert swept(c, "loss") == ["chordal", "bingham"] and c["hydra"]["mode"] == "MULTIRUN"
+    assert swept(c, "seed") == ["0", "1", "2"] and c["hydra"]["mode"] == "MULTIRUN"
+    assert (c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == ("log", "nll", 30.0)
+    assert (c["choices"]["scheduler"], c["optim"]["lr"], c["trainer"]["gradient_clip_val"]) == ("onecycle", 3e-3, 1.0)
+    assert (c["calibrate"], c["trainer"]["max_epochs"]) == ("temperature", 100)
     assert c["data"]["sigma"] == [0.002, 0.2]  # log-uniform per problem
     assert (c["data"]["corrupt_fraction"], c["data"]["corrupt_sigma"]) == (0.5, 0.5)  # second half: noise 0.5
 

@@ -349,6 +349,7 @@ class FisherRep:
     name: str = "fisher"
     solver: str = "auto"            # auto | fast | eigh: the min-eigenvector layer of the mode, as for rep A
     gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
+    concentration: str = "linear"   # linear: the 9 outputs are F; log: 10 outputs, F's direction times exp(the 10th)
 
 
 @dataclass

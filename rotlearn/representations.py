@@ -148,6 +148,12 @@ def _solver_options(solver: str, gap_eps_rel: float) -> tuple[str, float]:
     return solver, gap_eps_rel
 
 
+def _check_concentration(concentration: str) -> str:
+    if concentration not in CONCENTRATIONS:
+        raise ValueError(f"rep.concentration={concentration!r} is not valid; allowed: {', '.join(CONCENTRATIONS)}")
+    return concentration
+
+
 class BeliefRepresentation(Representation):
     """A representation with a belief ``p(q) ∝ exp(-q^T A q)``; subclasses implement ``belief_matrix``.
 
@@ -157,6 +163,29 @@ class BeliefRepresentation(Representation):
     """
 
     has_belief = True
+    #: ``linear``: the parameters are the belief's matrix; ``log``: one more, the log of its scale (``split_scale``).
+    concentration: str = "linear"
+
+    def split_scale(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """(..., n_params) -> the matrix parameters and, with ``concentration=log``, the (...,) scale factor.
+
+        With ``log`` the last parameter ``kappa`` is a log-scale: the matrix is ``exp(kappa)`` times the
+        other parameters normalised to unit norm (``kappa`` clamped to ``MAX_LOG_CONCENTRATION``), so a
+        network expresses concentrations over orders of magnitude with outputs of order one. The mode
+        (a min-eigenvector) does not depend on the positive scale.
+        """
+        self._check(x)
+        if self.concentration == "linear":
+            return x, None
+        theta, kappa = x[..., :-1], x[..., -1]
+        direction = theta / theta.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
+        return direction, kappa.clamp(max=MAX_LOG_CONCENTRATION).exp()
+
+    def with_scale_parameter(self, theta: torch.Tensor) -> torch.Tensor:
+        """Matrix parameters -> this representation's parameters (``log``: append ``log |theta|``: the same matrix)."""
+        if self.concentration == "linear":
+            return theta
+        return torch.cat([theta, theta.norm(dim=-1, keepdim=True).log()], -1)
 
     def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
         """(..., n_params) -> (..., 4, 4) symmetric ``A`` of the Bingham density ``exp(-q^T A q)`` (xyzw)."""
@@ -325,20 +354,15 @@ class SymmetricMatrix(BeliefRepresentation):
     def __init__(self, solver: str = ARep.solver, gap_eps_rel: float = ARep.gap_eps_rel,
                  concentration: str = ARep.concentration):
         self.solver, self.gap_eps_rel = _solver_options(solver, gap_eps_rel)
-        if concentration not in CONCENTRATIONS:
-            raise ValueError(f"rep.concentration={concentration!r} is not valid; allowed: {', '.join(CONCENTRATIONS)}")
-        self.concentration = concentration
+        self.concentration = _check_concentration(concentration)
         self.n_params = 11 if concentration == "log" else 10
 
     def to_symmat(self, x: torch.Tensor) -> torch.Tensor:
         """(..., n_params) -> (..., 4, 4) symmetric ``A``: ``A(theta)``, or with ``concentration=log``
-        ``exp(kappa) A(theta / |theta|)`` for ``x = (theta, kappa)`` (``kappa`` clamped to <= ``MAX_LOG_CONCENTRATION``)."""
-        self._check(x)
-        if self.concentration == "linear":
-            return theta_to_symmat(x)
-        theta, kappa = x[..., :10], x[..., 10]
-        direction = theta / theta.norm(dim=-1, keepdim=True).clamp_min(torch.finfo(x.dtype).tiny)
-        return theta_to_symmat(direction) * kappa.clamp(max=MAX_LOG_CONCENTRATION).exp()[..., None, None]
+        ``exp(kappa) A(theta / |theta|)`` for ``x = (theta, kappa)`` (:meth:`split_scale`)."""
+        theta, scale = self.split_scale(x)
+        A = theta_to_symmat(theta)
+        return A if scale is None else A * scale[..., None, None]
 
     def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
         """(..., n_params) -> (..., 4, 4) ``A`` itself."""
@@ -352,10 +376,7 @@ class SymmetricMatrix(BeliefRepresentation):
         return unitquat_to_rotmat(self.to_unitquat(x))
 
     def from_rotmat(self, R: torch.Tensor) -> torch.Tensor:
-        theta = symmat_to_theta(unitquat_to_symmat(rotmat_to_unitquat(R)))
-        if self.concentration == "linear":
-            return theta
-        return torch.cat([theta, theta.norm(dim=-1, keepdim=True).log()], -1)  # the same A
+        return self.with_scale_parameter(symmat_to_theta(unitquat_to_symmat(rotmat_to_unitquat(R))))
 
 
 @REPRESENTATIONS.register("fisher")
@@ -374,17 +395,24 @@ class MatrixFisher(BeliefRepresentation):
 
     Args:
         solver, gap_eps_rel: the min-eigenvector layer, as for rep ``A``.
+        concentration: ``linear`` (Mohlin et al.: the 9 outputs are F) or ``log`` (10: F's direction
+            and the log of its scale, as for rep ``A``).
     """
 
     n_params = 9
 
-    def __init__(self, solver: str = FisherRep.solver, gap_eps_rel: float = FisherRep.gap_eps_rel):
+    def __init__(self, solver: str = FisherRep.solver, gap_eps_rel: float = FisherRep.gap_eps_rel,
+                 concentration: str = FisherRep.concentration):
         self.solver, self.gap_eps_rel = _solver_options(solver, gap_eps_rel)
+        self.concentration = _check_concentration(concentration)
+        self.n_params = 10 if concentration == "log" else 9
 
     def belief_matrix(self, x: torch.Tensor) -> torch.Tensor:
-        """(..., 9) F row-major -> (..., 4, 4) ``A = procrustes_symmat(F)``, ``q^T A q = -tr(F^T R(q))``."""
-        self._check(x)
-        return procrustes_symmat(x.unflatten(-1, (3, 3)))
+        """(..., n_params) F row-major (``log``: then kappa) -> (..., 4, 4) ``A = procrustes_symmat(F)``,
+        ``q^T A q = -tr(F^T R(q))``; with ``concentration=log`` F is ``exp(kappa) F / |F|``."""
+        F, scale = self.split_scale(x)
+        A = procrustes_symmat(F.unflatten(-1, (3, 3)))
+        return A if scale is None else A * scale[..., None, None]
 
     def to_unitquat(self, x: torch.Tensor) -> torch.Tensor:
         return symmat_min_eigvec(self.belief_matrix(x), self.solver, self.gap_eps_rel)
@@ -394,8 +422,8 @@ class MatrixFisher(BeliefRepresentation):
         return unitquat_to_rotmat(self.to_unitquat(x))
 
     def from_rotmat(self, R: torch.Tensor) -> torch.Tensor:
-        """(..., 3, 3) -> (..., 9) ``F = R``: the belief with mode R and singular values 1."""
-        return R.flatten(-2)
+        """(..., 3, 3) -> (..., n_params) ``F = R``: the belief with mode R and singular values 1."""
+        return self.with_scale_parameter(R.flatten(-2))
 
 
 def build_representation(name: str, **kwargs) -> Representation:

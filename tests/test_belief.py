@@ -385,3 +385,16 @@ def test_log_concentration_is_the_same_belief_with_a_log_scale():
     assert torch.isfinite(x.grad).all() and x.grad[:, 10].abs().sum() > 0
     with pytest.raises(ValueError, match="rep.concentration='exp' is not valid; allowed: linear, log"):
         build_representation("A", concentration="exp")
+
+
+def test_fisher_log_concentration_scales_F():
+    linear, log = build_representation("fisher"), build_representation("fisher", concentration="log")
+    assert (linear.n_params, log.n_params) == (9, 10)
+    F = torch.randn(5, 9, generator=torch.Generator().manual_seed(6), dtype=F64)
+    kappa = torch.linspace(-2.0, 6.0, 5, dtype=F64)
+    x = torch.cat([F, kappa[:, None]], -1)
+    scaled = F / F.norm(dim=-1, keepdim=True) * kappa.exp()[:, None]
+    R = haar(5, 7)
+    assert torch.allclose(log.log_prob(x, R), linear.log_prob(scaled, R))
+    assert torch.allclose(log.mode(x), linear.mode(F))
+    assert torch.allclose(log.log_prob(log.from_rotmat(R), R), linear.log_prob(linear.from_rotmat(R), R))

@@ -446,3 +446,14 @@ def test_registry_entry_rejects_an_option_it_does_not_take():
     with pytest.raises(TypeError, match=r"representation 'A' has no option 'solvr'; its options: solver, gap_eps_rel"):
         REPRESENTATIONS.build("A", solvr="eigh")
     assert REPRESENTATIONS.build("A", solver="eigh").solver == "eigh"
+
+
+@pytest.mark.parametrize("row", [
+    ["rep.concentration=linear", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-2"],
+    ["rep=fisher", "rep.concentration=linear", "loss.chordal_weight=0", "optim.lr=1e-2"],
+    ["rep=6D", "~rep.concentration", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-2", "calibrate=none"],
+])
+def test_belief_study_rows_compose_as_the_experiment_header_says(row):
+    cfg = compose_config(["experiment=belief_synthetic", *row])
+    assert cfg.rep.name == next((o.split("=")[1] for o in row if o.startswith("rep=")), "A")
+    assert "chordal_weight" not in cfg.loss or cfg.loss.name == "nll"

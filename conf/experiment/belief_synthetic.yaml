@@ -9,10 +9,10 @@
 # "Beliefs"). Three seeds:
 #   python train.py experiment=belief_synthetic
 #   python scripts/ood_tables.py outputs/belief_synthetic/multiruns/<time> --belief
-# The study's other rows are overrides of it (a point representation drops the belief option with ~):
-#   A + chordal:   rep.concentration=linear loss=chordal optim.lr=1e-2
-#   fisher + nll:  rep=fisher rep.concentration=linear optim.lr=1e-2 loss.chordal_weight=0
-#   6D, svd9:      rep=6D ~rep.concentration loss=chordal optim.lr=1e-2 calibrate=none
+# The study's other rows are overrides of it (~key drops an option the other choice does not have):
+#   A + chordal:   rep.concentration=linear loss=chordal '~loss.chordal_weight' optim.lr=1e-2
+#   fisher + nll:  rep=fisher rep.concentration=linear loss.chordal_weight=0 optim.lr=1e-2
+#   6D, svd9:      rep=6D '~rep.concentration' loss=chordal '~loss.chordal_weight' optim.lr=1e-2 calibrate=none
 defaults:
   - override /data: synthetic
   - override /rep: A

@@ -12,8 +12,7 @@ import statistics
 from typing import Any
 
 from rotlearn.artifacts import CALIBRATED, CALIBRATION_SCALE_KEY, parse_key
-from rotlearn.config_schema import SCHEMAS, schema_defaults
-from rotlearn.results import _get
+from rotlearn.results import _flatten, _get, _with_defaults, differing_config_keys
 
 #: Table I of the paper (section VI-C): (seq, row) -> (normal err, normal kept %,
 #: corrupted err, corrupted kept %, corrupted precision %); None where the paper has no entry.
@@ -181,36 +180,6 @@ def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tu
             lines.append(f"| {method} | {corruption} | {severity} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")
             rows.append([method, corruption, severity, a, c, k])
     return "\n".join(lines), rows
-
-
-def _flatten(cfg: Any, prefix: str = "") -> dict[str, str]:
-    if not isinstance(cfg, dict):
-        return {prefix: json.dumps(cfg)}
-    out: dict[str, str] = {}
-    for k, v in cfg.items():
-        out.update(_flatten(v, f"{prefix}{k}."if isinstance(v, dict) else f"{prefix}{k}"))
-    return out
-
-
-def _with_defaults(cfg: dict[str, Any]) -> dict[str, Any]:
-    """A run's config with the schema defaults of its groups filled in (a run written before an option
-    existed compares equal to one that has it at its default)."""
-    out = dict(cfg)
-    for group, schemas in SCHEMAS.items():
-        node = cfg.get(group)
-        if isinstance(node, dict) and node.get("name") in schemas:
-            out[group] = {**schema_defaults(schemas[node["name"]]), **node}
-    return out
-
-
-def differing_config_keys(runs: list[dict[str, Any]]) -> list[str]:
-    """Config keys (dotted) whose values differ between runs, leaving out seeds, the run's own paths
-    (callbacks, logger, trainer.default_root_dir) and Hydra's keys."""
-    flat = [_flatten(_with_defaults(r["_cfg"])) for r in runs]
-    keys = sorted({k for f in flat for k in f})
-    skip = ("paths.", "hydra.", "task_name", "callbacks.", "logger.", "trainer.default_root_dir")
-    return [k for k in keys if not k.startswith(skip) and k != "seed" and not k.endswith(".seed")
-            and len({f.get(k) for f in flat}) > 1]
 
 
 def belief_summary(runs: list[dict[str, Any]]) -> str:

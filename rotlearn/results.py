@@ -10,6 +10,7 @@ import numpy as np
 import yaml
 
 from rotlearn.artifacts import CONFIG_FILE, ERROR_FILE, HISTORY_FILE, TEST_ERRORS_FILE, read_metrics
+from rotlearn.config_schema import SCHEMAS, schema_defaults
 
 #: Config keys that, when they differ between runs, define the groups of a results table.
 GROUP_KEYS = ("rep.name", "data.name", "loss.name", "data.phi_max", "data.sigma", "data.test_seq")
@@ -49,6 +50,47 @@ def collect_runs(root: str | Path) -> tuple[list[dict[str, Any]], list[dict[str,
             err = run_dir / ERROR_FILE
             failed.append({"_dir": run_dir, "error": err.read_text().strip().splitlines()[-1] if err.exists() else "no metrics.json (unfinished or crashed)"})
     return runs, failed
+
+
+def _flatten(cfg: Any, prefix: str = "") -> dict[str, str]:
+    if not isinstance(cfg, dict):
+        return {prefix: json.dumps(cfg)}
+    out: dict[str, str] = {}
+    for k, v in cfg.items():
+        out.update(_flatten(v, f"{prefix}{k}."if isinstance(v, dict) else f"{prefix}{k}"))
+    return out
+
+
+def _with_defaults(cfg: dict[str, Any]) -> dict[str, Any]:
+    """A run's config with the schema defaults of its groups filled in (a run written before an option
+    existed compares equal to one that has it at its default)."""
+    out = dict(cfg)
+    for group, schemas in SCHEMAS.items():
+        node = cfg.get(group)
+        if isinstance(node, dict) and node.get("name") in schemas:
+            out[group] = {**schema_defaults(schemas[node["name"]]), **node}
+    return out
+
+
+def differing_config_keys(runs: list[dict[str, Any]]) -> list[str]:
+    """Config keys (dotted) whose values differ between runs, leaving out seeds, the run's own paths
+    (callbacks, logger, trainer.default_root_dir) and Hydra's keys."""
+    flat = [_flatten(_with_defaults(r["_cfg"])) for r in runs]
+    keys = sorted({k for f in flat for k in f})
+    skip = ("paths.", "hydra.", "task_name", "callbacks.", "logger.", "trainer.default_root_dir")
+    differing = [k for k in keys if not k.startswith(skip) and k != "seed" and not k.endswith(".seed")
+                 and len({f.get(k) for f in flat}) > 1]
+
+    def follows_its_group(key: str) -> bool:  # e.g. rep.solver, set by rep.name alone (A has it, 6D not)
+        group = key.rsplit(".", 1)[0] + ".name"
+        if group == key or group not in differing:
+            return False
+        by_choice: dict[str, set] = {}
+        for f in flat:
+            by_choice.setdefault(f.get(group), set()).add(f.get(key))
+        return all(len(v) == 1 for v in by_choice.values())
+
+    return [k for k in differing if not follows_its_group(k)]
 
 
 def varying_keys(runs: list[dict[str, Any]]) -> list[str]:
@@ -139,7 +181,7 @@ def fig5b_table(runs: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]
     """The ShapeNet table: per group of runs (the varying config keys, representation first), the trials,
     training iterations per trial, pooled test samples and their mean / median / p90 error, beside
     the published numbers (:data:`PUBLISHED_SHAPENET`)."""
-    keys = ["rep.name", *[k for k in varying_keys(runs) if k not in ("rep.name", "seed")]]
+    keys = ["rep.name", *[k for k in differing_config_keys(runs) if k != "rep.name"]]
     header = [k.removesuffix(".name") for k in keys] + [
         "trials", "iterations", "test samples", "mean", "median", "p90", "published mean"]
     rows = []

@@ -310,7 +310,7 @@ def test_shapenet_fig5_is_the_papers_study():
     GlobalHydra.instance().clear()
     with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
         cfg = compose("train", overrides=["experiment=shapenet_fig5", "data.root=x"], return_hydra_config=True)
-    assert cfg.hydra.sweeper.params == {"rep": "quat,6D,A", "seed": "range(10)"}
+    assert cfg.hydra.sweeper.params == {"rep": "quat,6D,A,svd9", "seed": "range(10)"}
     assert (cfg.data.name, cfg.model.name, cfg.trainer.max_epochs) == ("shapenet", "pointnet", 150)
     assert list(cfg.optim.lr_range) == [1e-4, 1e-3]
     assert (cfg.data.rotations_per_batch, cfg.data.batches_per_epoch, cfg.data.test_rotations) == (10, 200, 100)

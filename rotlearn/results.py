@@ -105,7 +105,8 @@ def varying_keys(runs: list[dict[str, Any]]) -> list[str]:
 def group_runs(runs: list[dict[str, Any]], keys: Iterable[str]) -> dict[tuple, list[dict[str, Any]]]:
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for run in runs:
-        groups.setdefault(tuple(_get(run["_cfg"], k) for k in keys), []).append(run)
+        values = (_get(run["_cfg"], k) for k in keys)  # lists (e.g. optim.lr_range) as their JSON text
+        groups.setdefault(tuple(json.dumps(v) if isinstance(v, (list, dict)) else v for v in values), []).append(run)
     return dict(sorted(groups.items(), key=lambda kv: tuple(str(v) for v in kv[0])))
 
 

@@ -111,8 +111,8 @@ class KittiConfig(ImageDataConfig):
 
     name: str = "kitti"
     reverse_pairs: bool = True        # the paper's training set has both directions
-    mean: float = 0.0                 # paper: x / 255
-    std: float = 1.0
+    mean: float = 0.45                # rotlearn's recipe, as MAV's (paper: x / 255, mean 0, std 1)
+    std: float = 0.25
     test_seq: Any = "00"              # paper: one model per test sequence 00, 02, 05
     train_seqs: Any = None            # null: the rest of 00,02,05,06,07,08,09,10; or e.g. ["01","02"]
     camera: str = "image_2"           # image_2/image_3 colour (6 input channels); image_0/image_1 grey (2)
@@ -385,7 +385,7 @@ class CnnConfig:
     hidden: int = CNN_HIDDEN
     init: str = "kaiming"           # kaiming (PReLU gain, zero biases) | torch (PyTorch's default init)
     dropout: float = 0.0            # dropout before the hidden linear layer, [0, 1); 0: none (the paper)
-    norm: str = "none"              # after each conv: none (the paper) | batch | group | layer (rotlearn/models/cnn.py)
+    norm: str = "batch"             # after each conv: batch (rotlearn's recipe) | none (the paper) | group | layer
 
 
 @dataclass

@@ -215,6 +215,19 @@ class RotationModule(L.LightningModule):
         if any(p.grad is not None for group in optimizer.param_groups for p in group["params"]):
             self.clip_gradients(optimizer, gradient_clip_val, gradient_clip_algorithm)
 
+    def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        """A checkpoint written before one of its network's options existed (``checkpoint_defaults`` of
+        the network class, e.g. the CNN's ``norm``) was trained with that option's old value: outside a
+        trainer (``load_from_checkpoint``) the network is rebuilt with it before the weights load."""
+        saved = dict((checkpoint.get("hyper_parameters") or {}).get("model_kwargs") or {})
+        missing = {k: v for k, v in getattr(type(self.net), "checkpoint_defaults", {}).items() if k not in saved}
+        if not missing or self._trainer is not None:
+            return
+        kwargs = {**saved, **missing}
+        self.net = build_model(self.hparams.model, out_dim=self.rep.n_params,
+                               input_shape=tuple(self.hparams.input_shape), **kwargs)
+        self.hparams.model_kwargs = kwargs
+
     def configure_optimizers(self) -> torch.optim.Optimizer | dict[str, Any]:
         """The optimiser alone (``scheduler=none``: a constant rate, as in the paper), or Lightning's
         ``{"optimizer", "lr_scheduler"}`` dict with the configured schedule (:func:`build_scheduler`)."""

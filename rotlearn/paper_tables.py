@@ -158,6 +158,10 @@ def reported_splits(runs: list[dict[str, Any]]) -> list[str]:
     return names
 
 
+#: The columns of :func:`shift_table`'s rows (shift.csv).
+SHIFT_COLUMNS = ["method", "corruption", "severity", "auroc", "aurc_deg", "clean_kept_pct"]
+
+
 def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tuple[str, list[list[Any]]]:
     """The shift benchmark: per OOD method and run (``data.corruption`` x ``data.severity``), the AUROC of
     corrupted against clean samples and the AURC (deg) on ``split``, and the clean kept % on ``test``

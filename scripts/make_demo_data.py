@@ -3,8 +3,8 @@
 Each sequence is a pinhole camera that only rotates, looking at a mosaic of photographs (the sample
 photographs bundled in the scikit-image wheel, or the images in ``--images DIR``), tiled in a random
 order per sequence so that every sequence sees every photograph in other arrangements (training and
-test sequences share the textures, as KITTI's sequences share a city): the mosaic is
-the view of a reference camera ``K_src`` with the world's orientation, and frame ``k`` with
+test sequences share the textures, as KITTI's sequences share a city; ``--test-images`` below
+breaks that on purpose): the mosaic is the view of a reference camera ``K_src`` with the world's orientation, and frame ``k`` with
 orientation ``R_wk`` (camera-to-world) is the homography ``x_src ~ K_src R_wk K^-1 x_k`` of that view
 (cv2.warpPerspective). The relative rotations are therefore exact. Orientations are a bounded random
 walk, mostly yaw, with small pitch and roll.
@@ -19,11 +19,22 @@ halves the spread of contrast between the sequences, and the KITTI mosaics leave
 four pure textures (``FINE_TEXTURES``). EuRoC: steps of ``--mav-yaw-step`` (default 8) over a 4 x 3
 mosaic of all twelve photographs as they are (the flights are meant to differ).
 
+Scene shift (``--test-images DIR``): the KITTI sequences of ``--test-seqs`` (default 00, rotlearn's
+default ``data.test_seq``) and the EuRoC flights of ``--mav-test-seqs`` (default none) are rendered
+from the photographs in DIR only, every other sequence from the normal ones (``--images`` or
+scikit-image's) only, so the test content is new to the training sequences; a photograph in both
+sets (the same file bytes or the same decoded pixels) is an error. A held-out mosaic draws its tile
+order from a stream of its own while the layout's stream still makes the draws of the mosaic it
+replaces, so every other sequence, and the held-out sequences' orientations, are byte for byte those
+of the run without the option (same seed). Each layout with held-out sequences gets a ``scenes.json``
+naming the photographs (file name, sha256, tiles) of every sequence's mosaic.
+
 Usage::
 
     python scripts/make_demo_data.py --out demo_data          # demo_data/kitti and demo_data/euroc
     python train.py data=kitti data.root=demo_data/kitti data.image_size=64
     python train.py data=mav data.root=demo_data/euroc data.image_size=64
+    python scripts/make_demo_data.py --out demo_scenes --test-images DIR   # test sequence 00 shows DIR only
 
 KITTI: sequences 00, 02, 05, 06, 07, 08, 09, 10 (the paper's), ``image_2`` colour and ``image_0``
 grey, ``times.txt`` and ``poses/NN.txt`` (3x4 camera-to-world, translation 0).
@@ -36,7 +47,10 @@ nearest-timestamp matching and its count of unmatched frames are exercised).
 from __future__ import annotations
 
 import argparse
+import hashlib
+import json
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -51,6 +65,7 @@ FINE_TEXTURES = ("hubble_deep_field.jpg", "grass.png", "gravel.png", "brick.png"
 KITTI_EXPOSURE = (110.0, 55.0)  # grey mean and std of every KITTI mosaic tile (--exposure)
 KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
 EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
 # A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
 T_BS = np.array([[0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975],
                  [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768],
@@ -58,33 +73,73 @@ T_BS = np.array([[0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401
                  [0.0, 0.0, 0.0, 1.0]])
 
 
-def load_images(folder: str | None, leave_out: tuple[str, ...] = ()) -> list[np.ndarray]:
-    """RGB uint8 source images: every image in ``folder``, or scikit-image's sample photographs but
-    those named in ``leave_out``."""
-    images = []
+def image_files(folder: str | None, leave_out: tuple[str, ...] = ()) -> list[Path]:
+    """The source images' files: every image in ``folder`` (sorted by name), or scikit-image's sample
+    photographs but those named in ``leave_out``."""
     if folder:
-        for p in sorted(Path(folder).iterdir()):
-            if p.suffix.lower() not in (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff"):
-                continue
-            img = cv2.imread(str(p), cv2.IMREAD_COLOR)
-            if img is None:
-                raise SystemExit(f"image {p} cannot be decoded")
-            images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-        if not images:
+        if not Path(folder).is_dir():
+            raise SystemExit(f"{folder} is not a folder")
+        files = [p for p in sorted(Path(folder).iterdir()) if p.suffix.lower() in IMAGE_SUFFIXES and p.is_file()]
+        if not files:
             raise SystemExit(f"no images (.png, .jpg, .bmp, .tif) in {folder}")
-        return images
+        return files
     try:
         import skimage
     except ImportError:
         raise SystemExit("the default photographs come with scikit-image: pip install -e '.[demo]' "
                          "(or pass --images DIR)") from None
-    folder = Path(skimage.__file__).parent / "data"
-    for name in (n for n in SAMPLE_IMAGES if n not in leave_out):
-        img = cv2.imread(str(folder / name), cv2.IMREAD_COLOR)
+    return [Path(skimage.__file__).parent / "data" / n for n in SAMPLE_IMAGES if n not in leave_out]
+
+
+def load_images(folder: str | None, leave_out: tuple[str, ...] = ()) -> list[np.ndarray]:
+    """RGB uint8 source images: every image in ``folder``, or scikit-image's sample photographs but
+    those named in ``leave_out`` (in the order of :func:`image_files`)."""
+    images = []
+    for p in image_files(folder, leave_out):
+        img = cv2.imread(str(p), cv2.IMREAD_COLOR)
         if img is None:
-            raise SystemExit(f"scikit-image sample photograph {folder / name} not found or unreadable")
+            raise SystemExit(f"image {p} cannot be decoded" if folder else
+                             f"scikit-image sample photograph {p} not found or unreadable")
         images.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     return images
+
+
+def file_sha256(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def check_disjoint(test_files: list[Path], test_images: list[np.ndarray], files: list[Path],
+                   images: list[np.ndarray]) -> None:
+    """Fail (SystemExit) on the first held-out photograph that is also one of the others: the same file
+    bytes, or the same decoded pixels (a lossless copy saved anew). Resized or re-compressed copies are
+    not detected."""
+    def pixels(img: np.ndarray) -> str:
+        return hashlib.sha256(repr(img.shape).encode() + img.tobytes()).hexdigest()
+
+    by_bytes = {file_sha256(p): p for p in files}
+    by_pixels = {pixels(img): p for p, img in zip(files, images)}
+    for p, img in zip(test_files, test_images):
+        same, what = by_bytes.get(file_sha256(p)), "file content"
+        if same is None:
+            same, what = by_pixels.get(pixels(img)), "pixels"
+        if same is not None:
+            raise SystemExit(f"--test-images: {p} is also a training photograph ({same}, the same {what}); "
+                             "a held-out photograph must not appear in the other sequences")
+
+
+def scenes_manifest(orders: dict[str, list[int]], held_out: tuple[str, ...], files: list[Path],
+                    test_files: list[Path], **info) -> dict:
+    """``scenes.json``: ``info``, the held-out sequences, and per sequence the photographs of its mosaic
+    (file name, sha256 of the file, number of tiles), sorted by file name."""
+    digests = {p: file_sha256(p) for p in {*files, *test_files}}
+    sequences = {}
+    for seq, order in orders.items():
+        source = test_files if seq in held_out else files
+        tiles = np.bincount(order, minlength=len(source))
+        sequences[seq] = {"held_out": seq in held_out, "photographs": sorted(
+            ({"file": p.name, "sha256": digests[p], "tiles": int(n)} for p, n in zip(source, tiles) if n),
+            key=lambda d: (d["file"], d["sha256"]))}
+    return {**info, "held_out": list(held_out), "sequences": sequences}
 
 
 def expose(tile: np.ndarray, mean: float, std: float) -> np.ndarray:
@@ -95,17 +150,41 @@ def expose(tile: np.ndarray, mean: float, std: float) -> np.ndarray:
     return np.clip((tile.astype(np.float32) - grey.mean()) * gain + mean, 0, 255).astype(np.uint8)
 
 
-def mosaic(images: list[np.ndarray], rng: np.random.Generator, cols: int = 4, rows: int = 3,
-           size: tuple[int, int] = (1280, 720), exposure: tuple[float, float] | None = None) -> np.ndarray:
-    """A ``size`` = (width, height) scene of ``rows x cols`` tiles: the images in a random order, repeated.
+def tile_order(n_images: int, rng: np.random.Generator, n_tiles: int) -> list[int]:
+    """The image of each of ``n_tiles`` tiles (row by row): the images in a random order, repeated."""
+    order = [int(i) for i in rng.permutation(n_images)]
+    return (order * (-(-n_tiles // len(order))))[:n_tiles]
+
+
+def tile_mosaic(images: list[np.ndarray], order: list[int], cols: int = 4, rows: int = 3,
+                size: tuple[int, int] = (1280, 720), exposure: tuple[float, float] | None = None) -> np.ndarray:
+    """A ``size`` = (width, height) scene of ``rows x cols`` tiles, tile ``k`` the image ``order[k]``.
     ``exposure`` = (mean, std): every tile's grey level statistics (None: the photographs' own)."""
     tile = (size[0] // cols, size[1] // rows)
-    order = [int(i) for i in rng.permutation(len(images))]
-    order = (order * (-(-rows * cols // len(order))))[:rows * cols]
     tiles = [cv2.resize(images[i], tile, interpolation=cv2.INTER_AREA) for i in order]
     if exposure is not None:
         tiles = [expose(t, *exposure) for t in tiles]
     return np.concatenate([np.concatenate(tiles[r * cols:(r + 1) * cols], 1) for r in range(rows)], 0)
+
+
+def mosaic(images: list[np.ndarray], rng: np.random.Generator, cols: int = 4, rows: int = 3,
+           size: tuple[int, int] = (1280, 720), exposure: tuple[float, float] | None = None) -> np.ndarray:
+    """A ``size`` = (width, height) scene of ``rows x cols`` tiles: the images in a random order, repeated.
+    ``exposure`` = (mean, std): every tile's grey level statistics (None: the photographs' own)."""
+    return tile_mosaic(images, tile_order(len(images), rng, rows * cols), cols, rows, size, exposure)
+
+
+def scene_order(seq: str, n_images: int, rng: np.random.Generator, n_tiles: int, held_out: tuple[str, ...],
+                n_test_images: int, test_rng: np.random.Generator | None) -> list[int]:
+    """The tile order of ``seq``'s mosaic: of the normal images from ``rng``, or, for a ``held_out``
+    sequence, of the held-out ones from ``test_rng``. ``rng`` makes its draw either way, so that the
+    other sequences are those of a run without held-out sequences."""
+    order = tile_order(n_images, rng, n_tiles)
+    if seq not in held_out:
+        return order
+    if test_rng is None:
+        raise ValueError("held-out sequences need test_rng")
+    return tile_order(n_test_images, test_rng, n_tiles)
 
 
 def flatten_bands(scene: np.ndarray, fraction: float) -> np.ndarray:
@@ -181,13 +260,20 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
 
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
                 width: int = 320, height: int = 120, yaw_step_deg: float = 2.0, flat_fraction: float = 0.0,
-                grid: tuple[int, int] = (8, 6), exposure: tuple[float, float] | None = KITTI_EXPOSURE) -> None:
+                grid: tuple[int, int] = (8, 6), exposure: tuple[float, float] | None = KITTI_EXPOSURE,
+                test_images: Sequence[np.ndarray] = (), held_out: tuple[str, ...] = (),
+                test_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
     """KITTI layout. ``grid`` = (cols, rows) of the mosaic: with small tiles every view holds several
-    photographs, so that all sequences have alike image statistics, as KITTI's city drives do."""
+    photographs, so that all sequences have alike image statistics, as KITTI's city drives do.
+    The sequences in ``held_out`` show ``test_images`` only (tile order from ``test_rng``), the others
+    ``images`` only. Returns each sequence's tile order (indices into its images)."""
     (out / "poses").mkdir(parents=True, exist_ok=True)
+    orders = {}
     for s, seq in enumerate(KITTI_SEQUENCES):
         R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        frames = render(flatten_bands(mosaic(images, rng, *grid, exposure=exposure), flat_fraction), R_w, width, height)
+        orders[seq] = scene_order(seq, len(images), rng, grid[0] * grid[1], held_out, len(test_images), test_rng)
+        scene = tile_mosaic(test_images if seq in held_out else images, orders[seq], *grid, exposure=exposure)
+        frames = render(flatten_bands(scene, flat_fraction), R_w, width, height)
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
             (seq_dir / cam).mkdir(parents=True, exist_ok=True)
@@ -198,6 +284,7 @@ def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
         T = np.concatenate([R_w, np.zeros((n_frames, 3, 1))], -1).reshape(n_frames, 12)
         np.savetxt(out / "poses" / f"{seq}.txt", T, fmt="%.9e")
     print(f"KITTI layout: {len(KITTI_SEQUENCES)} sequences x {n_frames} frames ({width}x{height}) in {out}")
+    return orders
 
 
 def rotmat_to_quat_wxyz(R: np.ndarray) -> np.ndarray:
@@ -255,12 +342,17 @@ distortion_coefficients: [0.0, 0.0, 0.0, 0.0]
 
 
 def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
-                width: int = 188, height: int = 120, n_unmatched: int = 3, yaw_step_deg: float = 8.0) -> None:
+                width: int = 188, height: int = 120, n_unmatched: int = 3, yaw_step_deg: float = 8.0,
+                test_images: Sequence[np.ndarray] = (), held_out: tuple[str, ...] = (),
+                test_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
+    """EuRoC layout; ``test_images``, ``held_out``, ``test_rng`` and the return value as in :func:`write_kitti`."""
     R_bs = T_BS[:3, :3]
     t0 = 1403636579763555584
+    orders = {}
     for s, seq in enumerate(EUROC_SEQUENCES):
         R_wc = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        src = cv2.cvtColor(mosaic(images, rng), cv2.COLOR_RGB2GRAY)
+        orders[seq] = scene_order(seq, len(images), rng, 4 * 3, held_out, len(test_images), test_rng)
+        src = cv2.cvtColor(tile_mosaic(test_images if seq in held_out else images, orders[seq]), cv2.COLOR_RGB2GRAY)
         frames = render(src, R_wc, width, height, view_hfov_deg=60.0)
         cam = out / seq / "mav0" / "cam0"
         (cam / "data").mkdir(parents=True, exist_ok=True)
@@ -291,12 +383,36 @@ def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
             rows.append(",".join([str(t), "0.0", "0.0", "0.0", *(f"{v:.12f}" for v in qi), *(["0.0"] * 9)]))
         (gt / "data.csv").write_text("\n".join(rows) + "\n")
     print(f"EuRoC layout: {len(EUROC_SEQUENCES)} sequences x {n_frames} frames ({width}x{height}) in {out}")
+    return orders
+
+
+def sequence_list(p: argparse.ArgumentParser, option: str, value: str, valid: tuple[str, ...]) -> tuple[str, ...]:
+    """``value`` (comma-separated names, '' for none) as a tuple in ``valid``'s order; at least one of
+    ``valid`` must be left out."""
+    names = [v.strip() for v in value.split(",") if v.strip()]
+    if option == "--test-seqs":
+        names = [n.zfill(2) if n.isdigit() else n for n in names]  # 0 -> 00
+    for n in names:
+        if n not in valid:
+            p.error(f"{option}: {n!r} is not one of the demo sequences {', '.join(valid)}")
+    if set(valid) <= set(names):
+        p.error(f"{option} holds out every sequence: at least one must keep the training photographs")
+    return tuple(v for v in valid if v in names)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="demo_data", help="output folder (gets kitti/ and euroc/)")
     p.add_argument("--images", default=None, help="folder of your own photographs (default: scikit-image's)")
+    p.add_argument("--test-images", default=None, metavar="DIR",
+                   help="scene shift: the --test-seqs and --mav-test-seqs sequences show the photographs in DIR "
+                        "only, the others --images (or scikit-image's) only; writes scenes.json")
+    p.add_argument("--test-seqs", default=None, metavar="LIST",
+                   help="with --test-images: comma-separated KITTI sequences to hold out (default 00, rotlearn's "
+                        "data.test_seq; '' for none)")
+    p.add_argument("--mav-test-seqs", default=None, metavar="LIST",
+                   help="with --test-images: comma-separated EuRoC flights to hold out, e.g. transition_01 "
+                        "(default none: the EuRoC data as without --test-images)")
     p.add_argument("--frames", type=int, default=1600, help="frames per KITTI sequence")
     p.add_argument("--mav-frames", type=int, default=600, help="frames per EuRoC sequence")
     p.add_argument("--yaw-step", type=float, default=2.0,
@@ -325,12 +441,40 @@ def main() -> None:
             raise ValueError
     except ValueError:
         p.error(f"--exposure must be MEAN,STD with 0 < MEAN < 255 and STD > 0, or 'none', got {a.exposure!r}")
+    if a.test_images is None and (a.test_seqs is not None or a.mav_test_seqs is not None):
+        p.error("--test-seqs and --mav-test-seqs need --test-images DIR (the held-out photographs)")
+    kitti_held_out = sequence_list(p, "--test-seqs", "00" if a.test_seqs is None else a.test_seqs, KITTI_SEQUENCES)
+    euroc_held_out = sequence_list(p, "--mav-test-seqs", a.mav_test_seqs or "", EUROC_SEQUENCES)
+    if a.test_images is None:
+        kitti_held_out = euroc_held_out = ()
+    elif not kitti_held_out and not euroc_held_out:
+        p.error("--test-images holds out nothing: --test-seqs is empty and --mav-test-seqs names no flight")
     kitti_images, euroc_images = load_images(a.images, leave_out=FINE_TEXTURES), load_images(a.images)
+    test_files, test_images = [], []
+    if a.test_images is not None:
+        test_files, test_images = image_files(a.test_images), load_images(a.test_images)
+        # Against all of the normal photographs, the pure textures too: the EuRoC flights show them.
+        check_disjoint(test_files, test_images, image_files(a.images), euroc_images)
     out = Path(a.out)
-    # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is.
-    write_kitti(out / "kitti", kitti_images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
-                flat_fraction=a.flat_fraction, grid=grid, exposure=exposure)
-    write_euroc(out / "euroc", euroc_images, a.mav_frames, np.random.default_rng([a.seed, 1]), yaw_step_deg=a.mav_yaw_step)
+    # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is; the
+    # held-out mosaics from two more, so that they leave the other sequences as they are.
+    orders = write_kitti(out / "kitti", kitti_images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
+                         flat_fraction=a.flat_fraction, grid=grid, exposure=exposure, test_images=test_images,
+                         held_out=kitti_held_out, test_rng=np.random.default_rng([a.seed, 2]))
+    mav_orders = write_euroc(out / "euroc", euroc_images, a.mav_frames, np.random.default_rng([a.seed, 1]),
+                             yaw_step_deg=a.mav_yaw_step, test_images=test_images, held_out=euroc_held_out,
+                             test_rng=np.random.default_rng([a.seed, 3]))
+    # A layout without held-out sequences is as without --test-images, with no scenes.json.
+    for layout, held_out, seq_orders, files in (("kitti", kitti_held_out, orders, image_files(a.images, FINE_TEXTURES)),
+                                                ("euroc", euroc_held_out, mav_orders, image_files(a.images))):
+        if not held_out:
+            (out / layout / "scenes.json").unlink(missing_ok=True)  # a stale manifest would prove a split that is gone
+        else:
+            info = {"seed": a.seed, "images": a.images or "scikit-image", "test_images": a.test_images}
+            manifest = scenes_manifest(seq_orders, held_out, files, test_files, **info)
+            (out / layout / "scenes.json").write_text(json.dumps(manifest, indent=1) + "\n")
+            print(f"{layout}: {', '.join(held_out)} held out ({len(test_files)} photographs in {a.test_images}), "
+                  f"{out / layout / 'scenes.json'}")
 
 
 if __name__ == "__main__":

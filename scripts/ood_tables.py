@@ -22,6 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rotlearn.paper_tables import (  # noqa: E402
     BELIEF_COLUMNS,
     BELIEF_LABELS,
+    SHIFT_COLUMNS,
     belief_summary,
     belief_table,
     reported_splits,
@@ -55,7 +56,7 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.shift:
         text, rows = shift_table(runs)
-        header = ["method", "corruption", "severity", "auroc", "aurc_deg", "clean_kept_pct"]
+        header = SHIFT_COLUMNS
         name = "shift"
     elif args.belief:
         text, rows = belief_table(runs)

@@ -89,6 +89,8 @@ def selections(group: str, option: str, package: str | None = None) -> tuple[dic
             selected.pop(other, None)
             if (CONF / other / f"{choice}.yaml").exists():  # else a plugin's (hydra/sweeper: optuna)
                 where = where.removeprefix("_global_").removeprefix(".") if where else other.replace("/", ".")
+                if option_file(other, choice)[2] == "":  # `# @package _global_` (model/cnn): the header places it
+                    where = ""
                 sub_choices, sub_selected, sub_own = selections(other, choice, where)
                 choices.update(sub_choices)
                 selected.update(sub_selected)
@@ -457,3 +459,32 @@ def test_belief_study_rows_compose_as_the_experiment_header_says(row):
     cfg = compose_config(["experiment=belief_synthetic", *row])
     assert cfg.rep.name == next((o.split("=")[1] for o in row if o.startswith("rep=")), "A")
     assert "chordal_weight" not in cfg.loss or cfg.loss.name == "nll"
+
+
+#: What the image experiments pin against rotlearn's recipe defaults of data=kitti / data=mav (model.norm=batch,
+#: mean 0.45, std 0.25, lr 2e-3): the paper's CNN (no normalisation layers), inputs and rates; the demos'
+#: narrow CNN keeps the paper's units.
+PAPER_IMAGE_SETTINGS = {
+    "kitti_table1": {"model.norm": "none", "model.dropout": 0.0, "data.mean": 0.0, "data.std": 1.0, "optim.lr": 5e-4},
+    "mav_fig8": {"model.norm": "none", "model.dropout": 0.0, "data.mean": 0.45, "data.std": 0.25, "optim.lr": 1e-4},
+    "kitti_demo": {"model.norm": "none", "data.mean": 0.45, "data.std": 0.25, "optim.lr": 1e-3},
+    "kitti_table1_demo": {"model.norm": "none", "data.mean": 0.45, "data.std": 0.25, "optim.lr": 1e-3},
+    "mav_demo": {"model.norm": "none", "data.mean": 0.45, "data.std": 0.25, "optim.lr": 1e-3},
+    "mav_fig8_demo": {"model.norm": "none", "data.mean": 0.45, "data.std": 0.25, "optim.lr": 1e-3},
+}
+
+
+@pytest.mark.parametrize("data", sorted(IMAGE_DATA))
+def test_image_data_defaults_are_rotlearns_recipe(data):
+    cfg, choices = composed([f"data={data}"])
+    assert (cfg["model"]["norm"], cfg["data"]["mean"], cfg["data"]["std"]) == ("batch", 0.45, 0.25)
+    assert cfg["optim"]["lr"] == 2e-3 and choices["scheduler"] == "none"
+    synthetic, _ = composed([])
+    assert synthetic["optim"]["lr"] == 5e-4  # the point-cloud data keep the paper's rate
+
+
+@pytest.mark.parametrize("name", sorted(PAPER_IMAGE_SETTINGS))
+def test_image_experiments_pin_the_papers_cnn_inputs_and_rate(name):
+    c = experiment(name)
+    assert {key: lookup(c, key) for key in PAPER_IMAGE_SETTINGS[name]} == PAPER_IMAGE_SETTINGS[name]
+    assert c["choices"]["scheduler"] == "none"

@@ -1,7 +1,11 @@
 """scripts/make_demo_data.py: the KITTI and EuRoC layouts it writes load, with exact targets."""
+import hashlib
 import importlib.util
+import json
+import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -108,3 +112,131 @@ def test_kitti_mosaics_leave_out_the_pure_textures(demo):
     assert len(everything) == len(demo.SAMPLE_IMAGES) == 12 and len(scenes) == 8
     kept = [n for n in demo.SAMPLE_IMAGES if n not in demo.FINE_TEXTURES]
     assert all(np.array_equal(a, everything[demo.SAMPLE_IMAGES.index(n)]) for a, n in zip(scenes, kept))
+
+
+# --- Scene shift (--test-images): held-out sequences rendered from photographs no other sequence shows.
+
+#: digest() of `make_demo_data.py --frames 3 --mav-frames 5` (scikit-image's photographs, seed 0), taken
+#: with the script before --test-images existed: without the option the output must stay this one (the
+#: documented demo numbers were measured on it). Pixels, not PNG bytes, so that another zlib does not
+#: matter; another OpenCV whose resize or warp rounds differently would, and would change the demo data.
+PINNED_DIGEST = "598351076460faec0a55daf8c17c226eeed37caa700c181a7f0fda83099c589c"
+
+
+def digest(root):
+    """sha256 over every file under ``root``: its relative path and its content (decoded pixels for PNGs)."""
+    h = hashlib.sha256()
+    for p in sorted(q for q in root.rglob("*") if q.is_file()):
+        img = cv2.imread(str(p), cv2.IMREAD_UNCHANGED) if p.suffix == ".png" else None
+        h.update(p.relative_to(root).as_posix().encode() + b"\0")
+        h.update(repr(img.shape).encode() + img.tobytes() if img is not None else p.read_bytes())
+    return h.hexdigest()
+
+
+def make(demo, monkeypatch, *args):
+    """Run the script's main() in this process (faster than a subprocess)."""
+    monkeypatch.setattr(sys, "argv", ["make_demo_data.py", *map(str, args)])
+    demo.main()
+
+
+def tinted_photos(folder, channel, low, n, seed):
+    """``n`` smooth textures in one colour channel only (0 = blue, 2 = red, as cv2 writes them), values in
+    [low, 255]: their hue survives the exposure normalisation, so a frame tells which set it shows."""
+    folder.mkdir()
+    rng = np.random.default_rng(seed)
+    for k in range(n):
+        img = np.zeros((120, 160, 3), np.uint8)
+        img[..., channel] = cv2.GaussianBlur(rng.integers(low, 256, (120, 160), dtype=np.uint8), (0, 0), 3)
+        cv2.imwrite(str(folder / f"{'rb'[channel == 0]}{k}.png"), img)
+    return sorted(folder.iterdir())
+
+
+def test_without_test_images_the_output_is_the_pinned_one(demo, tmp_path, monkeypatch):
+    make(demo, monkeypatch, "--out", tmp_path / "d", "--frames", 3, "--mav-frames", 5)
+    assert not list(tmp_path.rglob("scenes.json"))
+    assert digest(tmp_path / "d") == PINNED_DIGEST
+
+
+def test_held_out_sequences_show_only_the_held_out_photographs(demo, tmp_path, monkeypatch):
+    train_files = tinted_photos(tmp_path / "train", 2, 120, 3, seed=0)  # red: grey >= 36 in the EuRoC frames
+    test_files = tinted_photos(tmp_path / "test", 0, 60, 2, seed=1)  # blue: grey <= 29
+    common = ["--images", tmp_path / "train", "--frames", 4, "--mav-frames", 12]
+    make(demo, monkeypatch, "--out", tmp_path / "plain", *common)
+    shifted = tmp_path / "shifted"
+    make(demo, monkeypatch, "--out", shifted, *common, "--test-images", tmp_path / "test", "--mav-test-seqs", "transition_01")
+
+    for seq in demo.KITTI_SEQUENCES:  # every pixel of every frame from its own set (image_2 is BGR)
+        frames = np.stack([cv2.imread(str(p)) for p in sorted((shifted / "kitti/sequences" / seq / "image_2").iterdir())])
+        colour, others = (0, [1, 2]) if seq == "00" else (2, [0, 1])
+        assert (frames[..., others] == 0).all() and (frames[..., colour] > 0).all(), seq
+    for seq in demo.EUROC_SEQUENCES:
+        frames = np.stack([cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+                           for p in sorted((shifted / "euroc" / seq / "mav0/cam0/data").iterdir())])
+        assert (frames <= 30).all() if seq == "transition_01" else (frames >= 35).all(), seq
+
+    # Only the held-out sequences' frames differ from the run without the option (their poses do not).
+    plain = {p.relative_to(tmp_path / "plain"): p.read_bytes() for p in (tmp_path / "plain").rglob("*") if p.is_file()}
+    now = {p.relative_to(shifted): p.read_bytes() for p in shifted.rglob("*") if p.is_file()}
+    assert set(now) - set(plain) == {Path("kitti/scenes.json"), Path("euroc/scenes.json")}
+    changed = {p.parts[:3] for p in plain if plain[p] != now[p]}
+    assert changed == {("kitti", "sequences", "00"), ("euroc", "transition_01", "mav0")}
+    assert all(plain[p] == now[p] for p in plain if p.name in ("times.txt", "00.txt") or "groundtruth" in str(p))
+
+    sha = {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in train_files + test_files}
+    for layout, held_out, n_tiles in (("kitti", "00", 48), ("euroc", "transition_01", 12)):
+        m = json.loads((shifted / layout / "scenes.json").read_text())
+        assert m["held_out"] == [held_out] and m["test_images"] == str(tmp_path / "test") and m["seed"] == 0
+        assert list(m["sequences"]) == list(demo.KITTI_SEQUENCES if layout == "kitti" else demo.EUROC_SEQUENCES)
+        for seq, entry in m["sequences"].items():
+            files = test_files if seq == held_out else train_files
+            assert entry["held_out"] == (seq == held_out)
+            assert [(d["file"], d["sha256"]) for d in entry["photographs"]] == [(p.name, sha[p.name]) for p in files]
+            assert sum(d["tiles"] for d in entry["photographs"]) == n_tiles
+
+    kitti = build_datamodule("kitti", root=str(shifted / "kitti"), image_size=16, cache_dir=str(tmp_path / "c"))
+    kitti.setup()
+    assert kitti.test_seq == "00" and len(kitti._train) == 7 * 3 * 2
+    mav = build_datamodule("mav", root=str(shifted / "euroc"), image_size=16, cache_dir=str(tmp_path / "c"))
+    mav.setup()
+    assert mav.unmatched_frames == {"indoor_01": 3, "outdoor_01": 3, "transition_01": 3}
+
+    # Written again without the option: as the plain run, the stale manifests removed.
+    make(demo, monkeypatch, "--out", shifted, *common)
+    assert digest(shifted) == digest(tmp_path / "plain")
+
+
+def test_a_photograph_in_both_sets_fails_naming_it(demo, tmp_path, monkeypatch):
+    train_files = tinted_photos(tmp_path / "train", 2, 120, 2, seed=0)
+    tinted_photos(tmp_path / "test", 0, 60, 2, seed=1)
+    out = tmp_path / "out"
+    args = ["--out", out, "--images", tmp_path / "train", "--test-images", tmp_path / "test", "--frames", 2]
+    shutil.copy(train_files[1], tmp_path / "test" / "copy.png")
+    with pytest.raises(SystemExit, match=r"copy\.png is also a training photograph \(.*r1\.png, the same file content\)"):
+        make(demo, monkeypatch, *args)
+    # The same pixels in other PNG bytes: caught too.
+    (tmp_path / "test" / "copy.png").unlink()
+    img = cv2.imread(str(train_files[0]))
+    cv2.imwrite(str(tmp_path / "test" / "resaved.png"), img, [cv2.IMWRITE_PNG_COMPRESSION, 0])
+    assert (tmp_path / "test" / "resaved.png").read_bytes() != train_files[0].read_bytes()
+    with pytest.raises(SystemExit, match=r"resaved\.png is also a training photograph \(.*r0\.png, the same pixels\)"):
+        make(demo, monkeypatch, *args)
+    assert not out.exists()  # checked before anything is written
+    # scikit-image's photographs: the pure textures count too (the EuRoC flights show them).
+    skimage_data = demo.image_files(None)[0].parent
+    (tmp_path / "test" / "resaved.png").unlink()
+    shutil.copy(skimage_data / "grass.png", tmp_path / "test" / "grass.png")
+    with pytest.raises(SystemExit, match=r"grass\.png is also a training photograph"):
+        make(demo, monkeypatch, "--out", out, "--test-images", tmp_path / "test", "--frames", 2)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--test-seqs", "02"], "--test-seqs and --mav-test-seqs need --test-images DIR"),
+    (["--test-images", "T", "--test-seqs", "00,03"], "--test-seqs: '03' is not one of the demo sequences"),
+    (["--test-images", "T", "--test-seqs", "0,2,5,6,7,8,9,10"], "--test-seqs holds out every sequence"),
+    (["--test-images", "T", "--mav-test-seqs", "transition"], "--mav-test-seqs: 'transition' is not one of"),
+    (["--test-images", "T", "--test-seqs", ""], "--test-images holds out nothing"),
+])
+def test_scene_shift_options_are_checked(demo, monkeypatch, capsys, args, message):
+    with pytest.raises(SystemExit):
+        make(demo, monkeypatch, "--out", "never_written", *args)
+    assert message in capsys.readouterr().err

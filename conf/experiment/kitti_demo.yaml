@@ -15,6 +15,7 @@ task_name: kitti_demo
 model:
   channels: [16, 32, 64, 128, 128, 128, 128]
   hidden: 128
+  norm: none      # the paper's units (data=kitti's default is norm=batch)
 data:
   root: demo_data/kitti
   image_size: 64

@@ -13,9 +13,14 @@ defaults:
   - override /logger: csv
 
 task_name: kitti_table1
+# The paper's network and inputs, pinned (data=kitti's defaults are rotlearn's recipe, docs/recipes.md).
+model:
+  norm: none
 optim:
   lr: 5.0e-4
 data:
+  mean: 0.0       # x / 255
+  std: 1.0
   corrupt_fraction: 0.5
   batch_size: 32
 ood:

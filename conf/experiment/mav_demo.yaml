@@ -14,6 +14,7 @@ task_name: mav_demo
 model:
   channels: [16, 32, 64, 128, 128, 128, 128]
   hidden: 128
+  norm: none      # the paper's units (data=mav's default is norm=batch)
 data:
   root: demo_data/euroc
   image_size: 64

@@ -16,6 +16,9 @@ defaults:
   - override /logger: csv
 
 task_name: mav_fig8
+# The paper's network and inputs, pinned (data=mav's defaults are rotlearn's recipe, docs/recipes.md).
+model:
+  norm: none
 optim:
   lr: 1.0e-4
 ood:
@@ -24,6 +27,8 @@ ood:
   ae:
     share_dir: ${hydra:sweep.dir}/autoencoders
 data:
+  mean: 0.45
+  std: 0.25
   splits:
     train:
       - {seq: outdoor_01, frames: [0, 150]}

@@ -29,6 +29,19 @@ class RotationDataModule(L.LightningDataModule):
     """
 
     input_shape: tuple[int, ...]
+    #: The ``data.corruption`` types of this kind of data (rotlearn.data.corruptions) and any module-own ones.
+    corruption_registry: Registry | None = None
+    corruption_extra: tuple[str, ...] = ()
+
+    @classmethod
+    def check_corruption(cls, value: Any, key: str = "data.corruption") -> tuple[str, ...]:
+        """``value`` (a corruption type or a list of them) as a tuple of this data's valid types, or
+        ``ValueError`` naming ``key`` and the valid ones."""
+        from rotlearn.data.corruptions import check_corruptions
+
+        if cls.corruption_registry is None:
+            raise ValueError(f"{key}: data={cls.registry_name} has no corruptions")  # type: ignore[attr-defined]
+        return check_corruptions(value, cls.corruption_registry, key, cls.corruption_extra)
 
     @property
     def name(self) -> str:

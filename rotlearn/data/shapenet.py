@@ -63,7 +63,6 @@ from rotlearn.data.base import (
 )
 from rotlearn.data.corruptions import (
     POINT_CORRUPTIONS,
-    check_corruptions,
     check_severity,
     corrupt_points,
     cycled_kinds,
@@ -305,6 +304,8 @@ class ShapeNetDataModule(RotationDataModule):
     Options (keywords; those not given take their defaults): :class:`rotlearn.config_schema.ShapeNetConfig`.
     """
 
+    corruption_registry = POINT_CORRUPTIONS
+
     def __init__(self, **options: Any):
         o = take_options(ShapeNetConfig, options, "data module 'shapenet'")
         super().__init__()
@@ -329,7 +330,7 @@ class ShapeNetDataModule(RotationDataModule):
         self.cache_dir = (Path(o.cache_dir).expanduser() if o.cache_dir else default_cache_dir(self.root)) if o.cache else None
         self.seed = int(o.seed)
         self.corrupt_fraction = check_range("data.corrupt_fraction", o.corrupt_fraction, 0.0, 1.0)
-        self.corruption = check_corruptions(o.corruption, POINT_CORRUPTIONS)
+        self.corruption = self.check_corruption(o.corruption)
         self.severity = check_severity(o.severity)
         self.layout, self.train_files, self.test_files = detect_layout(self.root)
         if self.layout != "benchmark":

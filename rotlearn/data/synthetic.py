@@ -29,7 +29,6 @@ from rotlearn.data.base import (
 )
 from rotlearn.data.corruptions import (
     POINT_CORRUPTIONS,
-    check_corruptions,
     check_severity,
     corrupt_points,
     cycled_kinds,
@@ -88,6 +87,9 @@ class WahbaDataModule(RotationDataModule):
     rotated cloud; dropout and partial remove whole rows).
     """
 
+    corruption_registry = POINT_CORRUPTIONS
+    corruption_extra = ("sigma",)  # the test problems redrawn with noise data.corrupt_sigma
+
     def __init__(self, **options: Any):
         o = take_options(SyntheticConfig, options, "data module 'synthetic'")
         super().__init__()
@@ -110,7 +112,7 @@ class WahbaDataModule(RotationDataModule):
         self.eval_batch_size = check_positive_int("data.eval_batch_size", o.eval_batch_size)
         self.corrupt_fraction = check_range("data.corrupt_fraction", o.corrupt_fraction, 0.0, 1.0)
         self.corrupt_sigma = check_range("data.corrupt_sigma", o.corrupt_sigma, 0.0, float("inf"), low_open=True)
-        self.corruption = check_corruptions(o.corruption, POINT_CORRUPTIONS, extra=("sigma",))
+        self.corruption = self.check_corruption(o.corruption)
         self.severity = check_severity(o.severity)
         self.seed = int(o.seed)
         self.input_shape = (self.matches_per_rotation, 6)

@@ -5,6 +5,7 @@ import math
 from typing import Sequence
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from rotlearn.config_schema import CNN_CHANNELS, CNN_HIDDEN, CnnConfig
@@ -16,10 +17,21 @@ NORMS = ("none", "batch", "group", "layer")
 GROUP_SIZE = 16
 
 
+class BatchNorm(nn.BatchNorm2d):
+    """BatchNorm2d that normalises a training batch of one sample (an epoch's last batch, the loaders keep
+    it) with the running statistics, without updating them: one sample's statistics over a 1 x 1 map
+    (the last units at 64 px) are undefined and BatchNorm2d raises."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.training and x.shape[0] == 1:
+            return F.batch_norm(x, self.running_mean, self.running_var, self.weight, self.bias, False, 0.0, self.eps)
+        return super().forward(x)
+
+
 def norm_layer(norm: str, channels: int) -> nn.Module:
     """The ``model.norm`` layer (batch, group, layer) for ``channels`` feature maps."""
     if norm == "batch":
-        return nn.BatchNorm2d(channels)
+        return BatchNorm(channels)
     if norm == "group":
         return nn.GroupNorm(math.gcd(channels, max(1, channels // GROUP_SIZE)), channels)
     if norm == "layer":
@@ -46,12 +58,17 @@ class CNN(nn.Module):
             bias's and a rep=A model stays at the mean rotation for hundreds of steps.
         dropout: probability of nn.Dropout on the flattened features, before the hidden linear layer;
             0 (default, the paper): no dropout module, the network of the paper exactly.
-        norm: a normalisation layer after each conv: ``none`` (the paper: no layer, the same modules
-            and parameters as before the option existed), ``batch`` (BatchNorm2d: batch statistics in
-            training, running ones in eval mode, so an eval-mode output depends on its own input only),
-            ``group`` (GroupNorm, groups of about 16 channels) or ``layer`` (GroupNorm, one group); the
-            last two normalise each sample by its own statistics, in training and eval alike.
+        norm: a normalisation layer after each conv: ``batch`` (default, rotlearn's recipe:
+            BatchNorm2d, batch statistics in training and running ones in eval mode, so an eval-mode
+            output depends on its own input only, and a corrupted input's shift in contrast reaches the
+            output), ``none`` (the paper: no layer, the same modules and parameters as before the option
+            existed), ``group`` (GroupNorm, groups of about 16 channels) or ``layer`` (GroupNorm, one
+            group); the last two normalise each sample by its own statistics, in training and eval alike.
     """
+
+    #: The value each option had before it existed, for checkpoints that lack it
+    #: (``RotationModule.on_load_checkpoint`` fills them in): those were trained without normalisation layers.
+    checkpoint_defaults = {"norm": "none"}
 
     def __init__(self, out_dim: int, input_shape: Sequence[int],
                  channels: Sequence[int] = CNN_CHANNELS, hidden: int = CNN_HIDDEN,

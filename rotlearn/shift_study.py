@@ -1,0 +1,101 @@
+"""The shift benchmark end to end: a Hydra callback run when a training sweep ends.
+
+``experiment=shift_kitti_demo`` (and ``shift_shapenet``, ``shift_synthetic``) train the members of a
+deep ensemble as a multirun over seeds; when the sweep ends, :class:`ShiftStudy` evaluates the first
+member with every OOD method (``ood=all``, the other members as the ensemble) on a test split whose last
+``corrupt_fraction`` is corrupted, once per corruption type x severity (an ``eval.py`` multirun into
+``<sweep>/shift``), and writes the table of ``scripts/ood_tables.py --shift`` there (``shift.md``,
+``shift.csv``). Each evaluation is an ordinary eval.py run (its own metrics.json), so a failed one is
+recorded and the table is built from the others.
+"""
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Sequence
+
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig
+
+from rotlearn.data import DATAMODULES
+from rotlearn.data.corruptions import check_severity
+from rotlearn.ood.methods import sweep_checkpoints
+from rotlearn.paper_tables import SHIFT_COLUMNS, shift_table
+from rotlearn.results import collect_runs, write_csv
+
+log = logging.getLogger(__name__)
+
+EVAL_SCRIPT = Path(__file__).resolve().parents[1] / "eval.py"
+SHIFT_DIR = "shift"
+
+
+def shift_eval_command(sweep_dir: Path, corruptions: Sequence[str], severities: Sequence[int],
+                       corrupt_fraction: float, ood: str, overrides: Sequence[str]) -> list[str]:
+    """The ``eval.py`` multirun of the study: the sweep's first finished member, scored by ``ood`` with the
+    sweep as the ensemble, once per corruption x severity, into ``<sweep_dir>/shift``."""
+    first = sweep_checkpoints(sweep_dir)[0]
+    return [sys.executable, str(EVAL_SCRIPT), "-m", f"ckpt_path={first}", f"ood={ood}",
+            f"ood.ensemble.sweep_dir={sweep_dir}", f"data.corrupt_fraction={corrupt_fraction}",
+            "data.corruption=" + ",".join(corruptions), "data.severity=" + ",".join(str(s) for s in severities),
+            "plots=false", f"hydra.sweep.dir={sweep_dir / SHIFT_DIR}", *overrides]
+
+
+def write_shift_table(shift_dir: Path) -> str:
+    """``shift.md`` and ``shift.csv`` of the evaluations under ``shift_dir``; returns the markdown."""
+    runs, failed = collect_runs(shift_dir)
+    text, rows = shift_table(runs)
+    if failed:
+        text += f"\n\n{len(failed)} failed evaluations:\n" + "\n".join(f"- {f['_dir']}: {f.get('error')}" for f in failed)
+    (shift_dir / "shift.md").write_text(text + "\n")
+    write_csv(shift_dir / "shift.csv", SHIFT_COLUMNS, rows)
+    return text
+
+
+class ShiftStudy(Callback):
+    """``hydra.callbacks.shift_study``: after the training sweep, the shift evaluation and its table.
+
+    Args:
+        corruptions: ``data.corruption`` values, one evaluation each (image or point types, as the data).
+        severities: ``data.severity`` values (1..5).
+        corrupt_fraction: the corrupted fraction of the test split.
+        ood: the ``ood`` option of the evaluations (``all``: every method that applies).
+        overrides: more eval.py overrides (e.g. ``ood.ae.share_dir=...``); ``{sweep_dir}`` is replaced
+            by the sweep directory.
+    """
+
+    def __init__(self, corruptions: Sequence[str], severities: Sequence[int], corrupt_fraction: float = 0.5,
+                 ood: str = "all", overrides: Sequence[str] = ()):
+        if not corruptions or not severities:
+            raise ValueError("hydra.callbacks.shift_study needs at least one corruption and one severity")
+        self.corruptions = [str(c) for c in corruptions]
+        self.severities = list(severities)
+        self.corrupt_fraction = float(corrupt_fraction)
+        self.ood = str(ood)
+        self.overrides = [str(o) for o in overrides]
+
+    def on_multirun_start(self, config: DictConfig, **kwargs: Any) -> None:
+        """Bad corruption types or severities stop the sweep here, before any member trains (Hydra turns a
+        callback's exceptions into warnings, so the message leaves as SystemExit)."""
+        key = "hydra.callbacks.shift_study"
+        try:
+            DATAMODULES.get(config.data.name).check_corruption(self.corruptions, key=f"{key}.corruptions")
+            for s in self.severities:
+                check_severity(s, key=f"{key}.severities")
+        except ValueError as error:
+            raise SystemExit(f"Error: {error}") from None
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        sweep_dir = Path(config.hydra.sweep.dir).resolve()
+        overrides = [o.replace("{sweep_dir}", str(sweep_dir)) for o in self.overrides]
+        cmd = shift_eval_command(sweep_dir, self.corruptions, self.severities, self.corrupt_fraction, self.ood,
+                                 overrides)
+        log.info("shift study: %d evaluations into %s", len(self.corruptions) * len(self.severities),
+                 sweep_dir / SHIFT_DIR)
+        done = subprocess.run(cmd, check=False)
+        if done.returncode != 0:
+            log.error("shift study: eval.py exited with %d (the table covers the evaluations that finished)",
+                      done.returncode)
+        text = write_shift_table(sweep_dir / SHIFT_DIR)
+        print(f"shift study ({sweep_dir / SHIFT_DIR / 'shift.md'}):\n{text}")

@@ -7,7 +7,8 @@ Everything that writes or reads a run directory goes through here:
   parallel reader never sees half a file;
 - digests (:func:`digest`, :func:`stat_digest`): short hashes that name caches and shared files;
 - ``config.yaml`` and ``metrics.json`` (:func:`write_config`, :func:`read_config`,
-  :func:`write_metrics`, :func:`read_metrics`);
+  :func:`write_metrics`, :func:`read_metrics`); ``test_errors_deg.csv`` (:func:`write_test_errors`,
+  :func:`read_test_errors`);
 - the metric key schema (:func:`error_key`, :func:`ood_key`, :func:`parse_key`) that the tables
   and scripts parse: ``<split>/<metric>``, ``<split>/<method>/<metric>``,
   ``<split>/<method>@q<q>/<metric>`` and ``ood/<method>/<q|threshold>``. ``test`` is always the
@@ -17,6 +18,7 @@ Standard library and PyYAML only (OmegaConf is imported where a config is writte
 """
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import math
@@ -31,8 +33,14 @@ CONFIG_FILE = "config.yaml"
 METRICS_FILE = "metrics.json"
 ERROR_FILE = "error.txt"
 HISTORY_FILE = "history.csv"
-#: Per-sample angular errors (degrees) of the clean test split, one per line under the header ``err_deg``.
+#: Per-sample angular errors (degrees) of every test split, one row per sample (:data:`TEST_ERRORS_COLUMNS`).
 TEST_ERRORS_FILE = "test_errors_deg.csv"
+#: The columns of ``test_errors_deg.csv``: the error (deg), the split, the sample's index in it, its
+#: corruption type (``clean`` for clean samples) and severity (0: clean, or a type without severities).
+#: Older files have the first column only (the first, clean test split).
+TEST_ERRORS_COLUMNS = ("err_deg", "split", "index", "corruption", "severity")
+#: The ``corruption`` of a clean sample, and of a corrupted one whose type the data module does not name.
+CLEAN, UNNAMED_CORRUPTION = "clean", "corrupted"
 RISK_COVERAGE_FILE = "risk_coverage.csv"
 
 #: The clean test split; the corrupted copy of a split ``s`` is ``s + CORRUPTED_SUFFIX``.
@@ -158,6 +166,37 @@ def read_metrics(run_dir: str | Path) -> dict[str, Any] | None:
     """``<run_dir>/metrics.json`` as a dict, or None when the run has none."""
     path = Path(run_dir) / METRICS_FILE
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+def write_test_errors(path: str | Path, rows: Iterable[tuple[float, str, int, str, int]]) -> Path:
+    """Write ``test_errors_deg.csv``: a header (:data:`TEST_ERRORS_COLUMNS`), then one row per sample,
+    ``(err_deg, split, index, corruption, severity)``, the error with 6 decimals."""
+    path = Path(path)
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(TEST_ERRORS_COLUMNS)
+        writer.writerows((f"{err:.6f}", split, index, corruption, severity)
+                         for err, split, index, corruption, severity in rows)
+    return path
+
+
+def read_test_errors(path: str | Path, split: str | None = None) -> list[float]:
+    """The per-sample errors (deg) of one split of a ``test_errors_deg.csv``: ``split``, or by default
+    the first split of the file (the first, clean test split). A file of one column (written before
+    the split column existed) holds that split only, and is returned whole for ``split=None``."""
+    with Path(path).open(newline="") as f:
+        rows = list(csv.reader(f))
+    if not rows:
+        return []
+    header, body = rows[0], [r for r in rows[1:] if r]
+    if "split" not in header:
+        if split is not None:
+            raise ValueError(f"{path} has no split column (an older file: the first test split only)")
+        return [float(r[0]) for r in body]
+    col, err = header.index("split"), header.index("err_deg")
+    if split is None:
+        split = body[0][col] if body else None
+    return [float(r[err]) for r in body if r[col] == split]
 
 
 # --------------------------------------------------------------------------------------------------

@@ -195,6 +195,14 @@ class McDropoutOptions:
 
 
 @dataclass
+class AnyOptions:
+    """The combination rule: reject a sample when any of `methods` rejects it at its own threshold."""
+
+    q: Any = 0.75                     # every member's threshold: the q-quantile of its own training scores; or a list
+    methods: Optional[List[str]] = None  # the members, at least two, e.g. [dt,ensemble]; their options: ood.<method>
+
+
+@dataclass
 class _Named:
     name: str = MISSING
 
@@ -231,6 +239,19 @@ class McDropoutConfig(McDropoutOptions, _Named):
 
 
 @dataclass
+class AnyConfig(AnyOptions, _Named):
+    """``ood=any``: ``ood.methods`` combined; ``ood.<method>`` holds each member's options (its ``q`` unused)."""
+
+    name: str = "any"
+    dt: DtOptions = field(default_factory=DtOptions)
+    entropy: EntropyOptions = field(default_factory=EntropyOptions)
+    ae: AeOptions = field(default_factory=AeOptions)
+    dt_band: DtBandOptions = field(default_factory=DtBandOptions)
+    ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)
+    mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)
+
+
+@dataclass
 class AllConfig:
     """``ood=all``: every method that applies; ``ood.<method>`` holds that method's options."""
 
@@ -242,6 +263,7 @@ class AllConfig:
     dt_band: DtBandOptions = field(default_factory=DtBandOptions)
     ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)  # skipped without members
     mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)  # skipped without model.dropout > 0
+    any: AnyOptions = field(default_factory=AnyOptions)  # skipped without methods; members use the nodes above
 
 
 @dataclass
@@ -403,7 +425,7 @@ class PointNetConfig:
 SCHEMAS: dict[str, dict[str, type]] = {
     "data": {"synthetic": SyntheticConfig, "shapenet": ShapeNetConfig, "kitti": KittiConfig, "mav": MavConfig},
     "ood": {"dt": DtConfig, "entropy": EntropyConfig, "ae": AeConfig, "dt_band": DtBandConfig,
-            "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "all": AllConfig},
+            "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "any": AnyConfig, "all": AllConfig},
     "scheduler": SCHEDULER_SCHEMAS,
     "rep": {"A": ARep, "fisher": FisherRep, "euler": EulerRep},
     "loss": {"bingham": BinghamLossConfig, "nll": NLLLossConfig},

@@ -11,7 +11,8 @@ on a checkpoint.
    and entropy (belief representations; with ``calibrate=temperature`` also those of the belief
    whose concentration scale was fitted on the validation split), and for each OOD method the kept fraction, the error of the
    kept samples, precision / recall of clean samples and the AUROC, with thresholds fitted as
-   quantiles of the scores on the fitting set. Risk-coverage curves go to ``risk_coverage.csv``,
+   quantiles of the scores on the fitting set (:meth:`OODMethod.threshold`; the combination rule
+   ``any``: ``q`` itself, each member at its own quantile). Risk-coverage curves go to ``risk_coverage.csv``,
    figures to PNG files.
 
 Metric names follow :mod:`rotlearn.artifacts`; ``test`` is always the clean test split.
@@ -24,16 +25,17 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
 from rotlearn.artifacts import (
     CALIBRATION_SCALE_KEY,
+    CLEAN,
     ERROR_STATS,
     RISK_COVERAGE_FILE,
     TEST_ERRORS_FILE,
     TEST_SPLIT,
+    UNNAMED_CORRUPTION,
     calibrated_key,
     error_key,
     ood_fit_key,
@@ -41,6 +43,7 @@ from rotlearn.artifacts import (
     read_config,
     write_config,
     write_metrics,
+    write_test_errors,
 )
 from rotlearn.calibration import check_calibration, fit_temperature
 from rotlearn.metrics import calibration_curve, calibration_error, error_summary
@@ -50,7 +53,6 @@ from rotlearn.ood import (
     OODMethod,
     aurc,
     build_ood_method,
-    quantile_threshold,
     rejection_metrics,
     risk_coverage,
 )
@@ -84,7 +86,9 @@ def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
                       datamodule) -> list[tuple[OODMethod, list[float]]]:
     """The configured OOD methods with their quantiles; ``all`` picks every applicable method.
 
-    Raises ``ValueError`` before any work if a named method cannot score this model or data.
+    Raises ``ValueError`` before any work if a named method cannot score this model or data. Under
+    ``all``, the combination rule ``any`` (skipped unless ``ood.any.methods`` names its members) builds
+    its members from the other methods' nodes (``ood.dt``, ``ood.ensemble``, ...), as they run alone.
     """
     cfg = OmegaConf.to_container(ood_cfg, resolve=True) if OmegaConf.is_config(ood_cfg) else dict(ood_cfg or {})
     name = cfg.pop("name", "none")
@@ -96,6 +100,9 @@ def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
             opts = dict(cfg.get(method_name) or {})
             q = parse_quantiles(cfg["q"] if cfg.get("q") is not None else opts.pop("q", 1.0), f"ood.{method_name}.q")
             opts.pop("q", None)
+            if method_name == "any":  # its members' options: the other methods' nodes, their own q left out
+                opts.update({m: {k: v for k, v in (cfg.get(m) or {}).items() if k != "q"}
+                             for m in OOD_METHODS.names() if m != "any"})
             method = build_ood_method(method_name, **opts)
             try:
                 method.check_compatible(module, datamodule)
@@ -115,6 +122,34 @@ def with_corrupted_flags(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Te
     if "corrupted" in outputs:
         return {**outputs, "corrupted": outputs["corrupted"].bool()}
     return {**outputs, "corrupted": torch.zeros(len(outputs["err_deg"]), dtype=torch.bool)}
+
+
+def corruption_kinds(datamodule) -> list[tuple[str, int]]:
+    """``(name, severity)`` of the data module's corruption types, which the per-sample ``corruption``
+    output indexes (:meth:`rotlearn.data.RotationDataModule.corruption_kinds`); none if it has no such method."""
+    kinds = getattr(datamodule, "corruption_kinds", None)
+    return list(kinds()) if callable(kinds) else []
+
+
+def test_error_rows(outputs: dict[str, dict[str, torch.Tensor]],
+                    kinds: list[tuple[str, int]]) -> list[tuple[float, str, int, str, int]]:
+    """The rows of ``test_errors_deg.csv``: per split (in order) and sample, ``(err_deg, split, index,
+    corruption, severity)``: ``clean`` and 0 for a clean sample, else ``kinds[corruption]`` (the sample's
+    type and the severity it was applied at), or ``corrupted`` and 0 where the data module does not
+    name the type."""
+    rows = []
+    for split, res in outputs.items():
+        err = res["err_deg"].tolist()
+        index = res["index"].tolist() if "index" in res else list(range(len(err)))
+        flags = res["corrupted"].tolist()
+        codes = res["corruption"].tolist() if "corruption" in res else [-1] * len(err)
+        for e, i, corrupted, code in zip(err, index, flags, codes):
+            if not corrupted:
+                label = (CLEAN, 0)
+            else:
+                label = kinds[code] if 0 <= code < len(kinds) else (UNNAMED_CORRUPTION, 0)
+            rows.append((e, split, int(i), *label))
+    return rows
 
 
 def belief_metrics(res: dict[str, torch.Tensor], key) -> dict[str, float]:
@@ -163,7 +198,8 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
     """Errors, belief and OOD metrics of ``module`` on every named test split of ``datamodule``.
 
     Runs ``trainer.test`` on every rank; rank 0 returns the flat metrics (the other ranks ``{}``)
-    and writes ``test_errors_deg.csv``, ``risk_coverage.csv`` and, with ``plots``,
+    and writes ``test_errors_deg.csv`` (every test split's samples, :func:`test_error_rows`),
+    ``risk_coverage.csv`` and, with ``plots``,
     ``risk_coverage.png``, ``fig6_dispersion.png`` (DT) and ``reliability.png`` (beliefs) into
     ``out_dir``. The belief's calibration is sampled with ``seed``. ``calibrate="temperature"``
     fits the belief's concentration scale on the validation split (:mod:`rotlearn.calibration`)
@@ -192,7 +228,7 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
         raise ValueError(f"the evaluation set {missing[0]!r} is empty")
     fit = outputs.pop(FIT_SPLIT, None)
     calibration_set = outputs.pop(CALIBRATION_SPLIT, None)
-    thresholds = {m.name: [quantile_threshold(fit[f"score/{m.name}"], q) for q in qs] for m, qs in methods}
+    thresholds = {m.name: [m.threshold(fit[f"score/{m.name}"], q) for q in qs] for m, qs in methods}
     metrics: dict[str, Any] = {}
     for method, qs in methods:
         metrics[ood_fit_key(method.name, "q")] = qs[0]
@@ -208,8 +244,7 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
     if primary != TEST_SPLIT:  # the first (clean) split of a data module with named splits is also `test`
         for stat in ("loss", *ERROR_STATS):
             metrics[error_key(TEST_SPLIT, stat)] = metrics[error_key(primary, stat)]
-    np.savetxt(out_dir / TEST_ERRORS_FILE, outputs[primary]["err_deg"].numpy(), fmt="%.6f",
-               header="err_deg", comments="")
+    write_test_errors(out_dir / TEST_ERRORS_FILE, test_error_rows(outputs, corruption_kinds(datamodule)))
     curves = [(m.name, split, float(c), float(e)) for m, _ in methods for split, res in outputs.items()
               for c, e in zip(*risk_coverage(res[f"score/{m.name}"], res["err_deg"]))]
     if curves:

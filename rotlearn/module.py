@@ -16,7 +16,7 @@ import torch
 from rotlearn.config_schema import SCHEDULER_SCHEMAS, schema_defaults
 from rotlearn.losses import build_loss
 from rotlearn.metrics import error_summary
-from rotlearn.models import build_model
+from rotlearn.models import build_model, with_versioned_options
 from rotlearn.predictions import RotationPrediction
 from rotlearn.representations import belief_representations, build_representation
 from rotlearn.so3 import angular_distance_deg
@@ -25,7 +25,7 @@ OPTIMIZERS = {"adam": torch.optim.Adam, "adamw": torch.optim.AdamW, "sgd": torch
 #: Samples per target for the highest-density-region mass (calibration); its error is ~ 0.5 / sqrt(n).
 HDR_SAMPLES = 1024
 #: Batch keys copied into the per-sample outputs when a data module provides them.
-PASSTHROUGH_KEYS = ("corrupted", "sigma", "index")
+PASSTHROUGH_KEYS = ("corrupted", "corruption", "sigma", "index")
 
 
 def dedupe_by_index(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
@@ -68,6 +68,7 @@ class RotationModule(L.LightningModule):
         if not lr > 0:
             raise ValueError(f"optim.lr must be > 0, got {lr}")
         scheduler_options(scheduler, scheduler_kwargs)  # fails here, before any work, on a bad option
+        model_kwargs = with_versioned_options(model, model_kwargs)  # saved with the hyperparameters below
         self.save_hyperparameters()
         self.rep = build_representation(rep, **(rep_kwargs or {}))
         self.loss_fn = build_loss(loss, **(loss_kwargs or {}))
@@ -128,7 +129,7 @@ class RotationModule(L.LightningModule):
     def sample_outputs(self, batch: dict[str, torch.Tensor], generator: torch.Generator | None = None,
                        methods: Sequence[Any] = ()) -> dict[str, torch.Tensor]:
         """Per-sample outputs of one batch, each (B, ...): ``params``, ``err_deg``, ``loss`` and the
-        batch's ``corrupted``, ``sigma``, ``index`` where present; for a belief representation also
+        batch's ``corrupted``, ``corruption``, ``sigma``, ``index`` where present; for a belief representation also
         ``target`` (B, 3, 3), the belief's ``dispersion``, ``entropy`` and ``log_likelihood`` of the
         target (Haar-normalised, :class:`rotlearn.representations.BeliefRepresentation`) and, given a
         ``generator`` (the sampling of the calibration), ``hdr_mass``; ``score/<name>`` for each OOD

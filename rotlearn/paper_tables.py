@@ -162,28 +162,40 @@ def reported_splits(runs: list[dict[str, Any]]) -> list[str]:
 SHIFT_COLUMNS = ["method", "corruption", "severity", "auroc", "aurc_deg", "clean_kept_pct"]
 
 
+def shift_label(cfg: Any) -> tuple[str, int]:
+    """``(corruption, severity)`` of a run's ``data`` config; several corruption types (one split cycling
+    through them) as ``a+b+c``."""
+    corruption = _get(cfg, "data.corruption")
+    label = "+".join(map(str, corruption)) if isinstance(corruption, (list, tuple)) else str(corruption)
+    return label, int(_get(cfg, "data.severity") or 0)
+
+
 def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tuple[str, list[list[Any]]]:
     """The shift benchmark: per OOD method and run (``data.corruption`` x ``data.severity``), the AUROC of
     corrupted against clean samples and the AURC (deg) on ``split``, and the clean kept % on ``test``
     at the method's threshold. An AUROC below 0.5 (the score ranks corrupted samples as *more*
-    trusted) is marked ``<chance``."""
+    trusted) is marked ``<chance``. The text holds the AUROCs as a method x shift matrix first, then
+    one line per method and shift."""
     methods = sorted({k.method for r in runs for k in map(parse_key, r) if k is not None and k.method
                       and k.split == split and k.metric == "auroc" and k.q is None})
-    shifts = sorted({(str(_get(r["_cfg"], "data.corruption")), int(_get(r["_cfg"], "data.severity") or 0)) for r in runs})
+    shifts = sorted({shift_label(r["_cfg"]) for r in runs})
     lines = ["| method | corruption | severity | AUROC | AURC (deg) | clean kept % |", "|---|---|---:|---:|---:|---:|"]
-    rows = []
+    rows, auroc = [], {}
     for method in methods:
-        for corruption, severity in shifts:
-            run = next((r for r in runs if (str(_get(r["_cfg"], "data.corruption")),
-                                            int(_get(r["_cfg"], "data.severity") or 0)) == (corruption, severity)), None)
+        for shift in shifts:
+            run = next((r for r in runs if shift_label(r["_cfg"]) == shift), None)
             if run is None or f"{split}/{method}/auroc" not in run:
                 continue
             a, c, k = (run.get(f"{split}/{method}/auroc"), run.get(f"{split}/{method}/aurc"),
                        run.get(f"test/{method}/kept_pct"))
             mark = " <chance" if isinstance(a, float) and a < 0.5 else ""
-            lines.append(f"| {method} | {corruption} | {severity} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")
-            rows.append([method, corruption, severity, a, c, k])
-    return "\n".join(lines), rows
+            auroc[method, shift] = f"{_fmt(a, 2)}{'*' if mark else ''}"
+            lines.append(f"| {method} | {shift[0]} | {shift[1]} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")
+            rows.append([method, *shift, a, c, k])
+    matrix = ["AUROC per method (rows) and corruption / severity (columns); * below 0.5 (chance):", "",
+              "| method | " + " | ".join(f"{c} {s}" for c, s in shifts) + " |", "|---" + "|---:" * len(shifts) + "|"]
+    matrix += [f"| {m} | " + " | ".join(auroc.get((m, sh), "-") for sh in shifts) + " |" for m in methods]
+    return "\n".join(matrix) + "\n\n" + "\n".join(lines), rows
 
 
 def belief_summary(runs: list[dict[str, Any]]) -> str:

@@ -9,7 +9,7 @@ from typing import Any, Iterable
 import numpy as np
 import yaml
 
-from rotlearn.artifacts import CONFIG_FILE, ERROR_FILE, HISTORY_FILE, TEST_ERRORS_FILE, read_metrics
+from rotlearn.artifacts import CONFIG_FILE, ERROR_FILE, HISTORY_FILE, TEST_ERRORS_FILE, read_metrics, read_test_errors
 from rotlearn.config_schema import SCHEMAS, schema_defaults
 
 #: Config keys that, when they differ between runs, define the groups of a results table.
@@ -111,11 +111,12 @@ def group_runs(runs: list[dict[str, Any]], keys: Iterable[str]) -> dict[tuple, l
 
 
 def test_errors(run: dict[str, Any]) -> np.ndarray:
-    """Per-sample test errors (degrees) of a run, from its test_errors_deg.csv (empty if absent)."""
+    """Per-sample errors (degrees) of a run's first, clean test split, from its test_errors_deg.csv
+    (empty if absent)."""
     path = Path(run["_dir"]) / TEST_ERRORS_FILE
     if not path.exists():
         return np.empty(0)
-    return np.atleast_1d(np.loadtxt(path, skiprows=1))
+    return np.asarray(read_test_errors(path), dtype=np.float64)
 
 
 def summarize(runs: list[dict[str, Any]], metric: str = "test/err_mean_deg") -> tuple[list[str], list[list[Any]]]:

@@ -31,14 +31,16 @@ EVAL_SCRIPT = Path(__file__).resolve().parents[1] / "eval.py"
 SHIFT_DIR = "shift"
 
 
-def shift_eval_command(sweep_dir: Path, corruptions: Sequence[str], severities: Sequence[int],
+def shift_eval_command(sweep_dir: Path, corruptions: Sequence[str | list[str]], severities: Sequence[int],
                        corrupt_fraction: float, ood: str, overrides: Sequence[str]) -> list[str]:
     """The ``eval.py`` multirun of the study: the sweep's first finished member, scored by ``ood`` with the
-    sweep as the ensemble, once per corruption x severity, into ``<sweep_dir>/shift``."""
+    sweep as the ensemble, once per corruption x severity, into ``<sweep_dir>/shift``. A list among
+    ``corruptions`` is one evaluation whose corrupted samples cycle through its types."""
     first = sweep_checkpoints(sweep_dir)[0]
+    values = [f"[{','.join(c)}]" if isinstance(c, list) else c for c in corruptions]
     return [sys.executable, str(EVAL_SCRIPT), "-m", f"ckpt_path={first}", f"ood={ood}",
             f"ood.ensemble.sweep_dir={sweep_dir}", f"data.corrupt_fraction={corrupt_fraction}",
-            "data.corruption=" + ",".join(corruptions), "data.severity=" + ",".join(str(s) for s in severities),
+            "data.corruption=" + ",".join(values), "data.severity=" + ",".join(str(s) for s in severities),
             "plots=false", f"hydra.sweep.dir={sweep_dir / SHIFT_DIR}", *overrides]
 
 
@@ -57,7 +59,8 @@ class ShiftStudy(Callback):
     """``hydra.callbacks.shift_study``: after the training sweep, the shift evaluation and its table.
 
     Args:
-        corruptions: ``data.corruption`` values, one evaluation each (image or point types, as the data).
+        corruptions: ``data.corruption`` values, one evaluation each (image or point types, as the data);
+            a list is one evaluation with those types together (e.g. every type, for a rule over all).
         severities: ``data.severity`` values (1..5).
         corrupt_fraction: the corrupted fraction of the test split.
         ood: the ``ood`` option of the evaluations (``all``: every method that applies).
@@ -65,11 +68,11 @@ class ShiftStudy(Callback):
             by the sweep directory.
     """
 
-    def __init__(self, corruptions: Sequence[str], severities: Sequence[int], corrupt_fraction: float = 0.5,
+    def __init__(self, corruptions: Sequence[str | Sequence[str]], severities: Sequence[int], corrupt_fraction: float = 0.5,
                  ood: str = "all", overrides: Sequence[str] = ()):
         if not corruptions or not severities:
             raise ValueError("hydra.callbacks.shift_study needs at least one corruption and one severity")
-        self.corruptions = [str(c) for c in corruptions]
+        self.corruptions = [str(c) if isinstance(c, str) else [str(t) for t in c] for c in corruptions]
         self.severities = list(severities)
         self.corrupt_fraction = float(corrupt_fraction)
         self.ood = str(ood)
@@ -80,7 +83,8 @@ class ShiftStudy(Callback):
         callback's exceptions into warnings, so the message leaves as SystemExit)."""
         key = "hydra.callbacks.shift_study"
         try:
-            DATAMODULES.get(config.data.name).check_corruption(self.corruptions, key=f"{key}.corruptions")
+            for c in self.corruptions:
+                DATAMODULES.get(config.data.name).check_corruption(c, key=f"{key}.corruptions")
             for s in self.severities:
                 check_severity(s, key=f"{key}.severities")
         except ValueError as error:

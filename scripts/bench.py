@@ -18,7 +18,9 @@ Sections (all by default; name some to run only those):
            one synthetic training step (data, network, loss, backward, optimiser). ShapeNet is read
            from $ROTLEARN_SHAPENET or the default folder SHAPENET_ROOT below (skipped if absent).
 --data     KITTI-layout pairs/s decoding images and from the frame cache (demo data made by
-           ``scripts/make_demo_data.py`` in a temporary folder, ``rotlearn.data.kitti.measure_loading``).
+           ``scripts/make_demo_data.py`` in a temporary folder, ``rotlearn.data.kitti.measure_loading``),
+           and the cost of each image corruption of the shift benchmark against a clean pair
+           (``rotlearn.data.kitti.measure_corruptions``: types interleaved over repeats, medians).
 
 Writes ``<out-dir>/bench.md`` and ``bench.json`` (default outputs/bench) and, unless ``--docs ''``,
 docs/bench.md. ``--quick``: fewer repeats and epochs, 1e5 matrices for --verify (about a minute).
@@ -457,7 +459,7 @@ def train_section(args) -> tuple[list[str], dict]:
 # ------------------------------------------------------------------------------------------------
 
 def data_section(args) -> tuple[list[str], dict]:
-    from rotlearn.data.kitti import measure_loading
+    from rotlearn.data.kitti import measure_corruptions, measure_loading
 
     tmp = tempfile.mkdtemp(prefix="rotlearn_bench_data_")
     res = {}
@@ -470,6 +472,10 @@ def data_section(args) -> tuple[list[str], dict]:
         res["demo_data_s"] = time.perf_counter() - t0
         for size in (224, 64):
             res[size] = measure_loading(Path(tmp) / "kitti", "00", size, "image_2", frames - 1)
+        clock = time.thread_time if args.clock == "cpu" else time.perf_counter
+        res["corruptions"] = {size: measure_corruptions(Path(tmp) / "kitti", "00", size, "image_2", frames - 1,
+                                                        repeats=3 if args.quick else 5, clock=clock)
+                              for size in (224, 64)}
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     lines = ["## Data loading", "",
@@ -479,6 +485,16 @@ def data_section(args) -> tuple[list[str], dict]:
     for size in (224, 64):
         r = res[size]
         lines.append(f"| {size} | {r['pairs_per_s_uncached']:.0f} | {r['pairs_per_s_cached']:.0f} | {r['cache_build_s']:.2f} |")
+    cost = res["corruptions"]
+    lines += ["", f"Corruptions (shift benchmark, `data.corruption`, severity 3): microseconds per pair read from the "
+              f"cache and normalised, every pair corrupted, {cost[224]['pairs']} pairs, types interleaved over repeats "
+              f"(medians; {args.clock} clock), `rotlearn.data.kitti.measure_corruptions`; x: against a clean pair.", "",
+              "| corruption | 224 px us/pair | x clean | 64 px us/pair | x clean |", "|---|---:|---:|---:|---:|"]
+    for name in cost[224]["us_per_pair"]:
+        cells = [f"{cost[size]['us_per_pair'][name]:.0f} | "
+                 f"{cost[size]['us_per_pair'][name] / cost[size]['us_per_pair']['clean']:.2f}" for size in (224, 64)]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    res["corruptions"] = {str(size): v for size, v in cost.items()}
     return lines, {str(k): v for k, v in res.items()}
 
 

@@ -162,4 +162,5 @@ def test_checkpoint_from_before_model_norm_loads_as_the_paper_network(tmp_path):
     with torch.no_grad():
         assert torch.equal(loaded.net(x), old.eval().net(x))
     fresh = RotationModule(rep="A", model="cnn", model_kwargs=kwargs, input_shape=(2, 32, 32))
-    assert any(isinstance(m, nn.BatchNorm2d) for m in fresh.modules())  # a new model gets the default, batch
+    assert any(isinstance(m, nn.BatchNorm2d) for m in fresh.modules())  # a new model gets the default, batch,
+    assert fresh.hparams.model_kwargs["norm"] == "batch"  # and records it, so that its checkpoints load as batch

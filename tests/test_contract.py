@@ -76,6 +76,10 @@ def check_batch(batch: dict, input_shape: tuple[int, ...], where: str) -> None:
     assert "index" in batch and batch["index"].shape == (len(x),) and not batch["index"].is_floating_point(), where
     if "corrupted" in batch:
         assert batch["corrupted"].dtype == torch.bool and batch["corrupted"].shape == (len(x),), where
+    if "corruption" in batch:  # each sample's corruption type: an index into corruption_kinds(), -1 clean
+        kinds = batch["corruption"]
+        assert kinds.dtype == torch.int64 and kinds.shape == (len(x),), where
+        assert torch.equal(kinds >= 0, batch.get("corrupted", torch.zeros(len(x), dtype=torch.bool))), where
 
 
 def check_indexed_set(loader, input_shape, where: str) -> dict[str, torch.Tensor]:
@@ -86,6 +90,8 @@ def check_indexed_set(loader, input_shape, where: str) -> dict[str, torch.Tensor
         check_batch(b, input_shape, where)
     merged = {k: torch.cat([b[k] for b in bs]) for k in ("input", "target", "index")}
     merged["corrupted"] = torch.cat([b.get("corrupted", torch.zeros(len(b["input"]), dtype=torch.bool)) for b in bs])
+    if "corruption" in bs[0]:
+        merged["corruption"] = torch.cat([b["corruption"] for b in bs])
     assert sorted(merged["index"].tolist()) == list(range(len(merged["index"]))), f"{where}: indices"
     return merged
 
@@ -115,6 +121,9 @@ def test_data_module_contract(name, tmp_path):
         if split.endswith("_corrupted"):
             clean = sets[split.removesuffix("_corrupted")]
             assert s["corrupted"].any() and not s["corrupted"].all(), split
+            kinds = [name for name, _ in dm.corruption_kinds()]
+            assert "corruption" in s and kinds == list(dm.corruption), split  # each corrupted sample's type
+            assert set(s["corruption"][s["corrupted"]].tolist()) <= set(range(len(kinds))), split
             assert torch.equal(s["target"], clean["target"]), split  # the same pairs, some of them corrupted
             assert not torch.equal(s["input"][s["corrupted"]], clean["input"][s["corrupted"]]), split
             assert torch.equal(s["input"][~s["corrupted"]], clean["input"][~s["corrupted"]]), split
@@ -141,7 +150,7 @@ def tiny_module(rep: str, input_shape, dropout: float = 0.0) -> RotationModule:
                           model_kwargs={"point_channels": [8, 16], "head_channels": [8], "dropout": dropout})
 
 
-OOD_OPTIONS = {"ae": {"epochs": 1, "widths": [4, 8]}, "mcdropout": {"passes": 3}}
+OOD_OPTIONS = {"ae": {"epochs": 1, "widths": [4, 8]}, "mcdropout": {"passes": 3}, "any": {"methods": ["dt", "entropy"]}}
 
 
 def ood_options(name: str, tmp_path: Path, input_shape) -> dict:
@@ -172,6 +181,11 @@ def test_ood_method_contract_through_the_evaluation_path(name, tmp_path):
             assert f"{split}/{name}/{key}" in metrics
     assert 0.0 <= metrics[f"test_corrupted/{name}/auroc"] <= 1.0
     assert metrics["test_corrupted/corrupted_pct"] == pytest.approx(50.0, abs=10.0)
+    rows = (tmp_path / "eval" / "test_errors_deg.csv").read_text().splitlines()
+    labels = [tuple(r.split(",")[1:4:2]) for r in rows[1:]]  # (split, corruption) of every test sample
+    n = len(outputs["test"]["err_deg"])
+    assert labels[:n] == [("test", "clean")] * n and len(labels) == 2 * n
+    assert {c for _, c in labels[n:]} == {"clean", "erase"}  # the corrupted split's samples: erase (the default)
 
 
 def test_ood_methods_that_do_not_apply_fail_before_any_work(tmp_path):

@@ -2,6 +2,7 @@
 samples change and how, reproducibility, severity ordering, bad keys, and training + evaluation end to end."""
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import cv2
@@ -11,9 +12,16 @@ import torch
 from scipy.optimize import linprog
 
 from conftest import TINY_SYNTHETIC
+from rotlearn.artifacts import read_test_errors
 from rotlearn.data import build_datamodule
 from rotlearn.data.base import stream_generator
-from rotlearn.data.corruptions import IMAGE_CORRUPTIONS, POINT_CORRUPTIONS, random_erasing_boxes
+from rotlearn.data.corruptions import (
+    IMAGE_CORRUPTIONS,
+    POINT_CORRUPTIONS,
+    corrupt_pair,
+    corrupt_uint8_pair,
+    random_erasing_boxes,
+)
 from rotlearn.so3 import angular_distance_deg
 from test_data_kitti import write_kitti
 from test_data_shapenet import toy_benchmark
@@ -30,8 +38,9 @@ def kitti_root(tmp_path_factory) -> tuple[Path, dict]:
 
 def kitti(root: tuple[Path, dict], **kw):
     path, _ = root
+    # mean 0, std 1: the inputs are the intensities in [0, 1] the corruptions act on (KITTI's defaults normalise)
     kw = {"test_seq": "00", "train_seqs": ["02"], "image_size": SIZE, "cache_dir": str(path.parent / "cache"),
-          "corrupt_fraction": 0.5, "eval_batch_size": 3, **kw}
+          "corrupt_fraction": 0.5, "eval_batch_size": 3, "mean": 0.0, "std": 1.0, **kw}
     return build_datamodule("kitti", root=str(path), **kw)
 
 
@@ -153,6 +162,37 @@ def test_a_list_cycles_its_types_over_the_corrupted_pairs(kitti_root):
     assert torch.equal(mixed[:4], clean[:4])
     for k, name in zip(range(4, 8), ["swap", "brightness"] * 2):  # a pair's draws do not depend on the list
         assert torch.equal(mixed[k], alone[name][k])
+    dm = kitti(kitti_root, corruption=["swap", "brightness"], severity=2)
+    dm.setup()
+    kinds = {n: torch.cat([b["corruption"] for b in loader]) for n, loader in dm.test_dataloaders().items()}
+    assert kinds["test"].tolist() == [-1] * 8 and kinds["test_corrupted"].tolist() == [-1] * 4 + [0, 1, 0, 1]
+    assert kinds["test_corrupted"].dtype == torch.int64
+    assert dm.corruption_kinds() == [("swap", 2), ("brightness", 2)]
+
+
+def test_jpeg_codes_the_stored_8_bit_frames(kitti_root):
+    """jpeg acts on the 8-bit frames as stored (``fn.uint8``): each frame encoded and decoded by OpenCV at the
+    severity's quality, bit for bit, then scaled and normalised as a clean pair; float callers of
+    corrupt_pair get the same from the intensities."""
+    clean = split(kitti(kitti_root), "test")["input"]
+    for severity, quality in ((1, 25), (5, 7)):
+        bad = split(kitti(kitti_root, corruption="jpeg", severity=severity, mean=0.45, std=0.25))["input"]
+        for k in range(N_PAIRS // 2, N_PAIRS):
+            stored = torch.round(clean[k] * 255).to(torch.uint8).view(2, 3, SIZE, SIZE).numpy()
+            coded = []
+            for frame in stored:
+                ok, buf = cv2.imencode(".jpg", np.ascontiguousarray(frame[::-1].transpose(1, 2, 0)),
+                                       [cv2.IMWRITE_JPEG_QUALITY, quality])
+                coded.append(cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].transpose(2, 0, 1))
+            intensities = torch.from_numpy(np.concatenate(coded)).float().mul_(1.0 / 255.0)
+            assert torch.equal(bad[k], intensities.clone().sub_(0.45).div_(0.25))
+            floats = corrupt_pair(clean[k].numpy().reshape(2, 3, SIZE, SIZE).copy(), "jpeg", severity, None)
+            assert floats.dtype == np.float32 and torch.equal(torch.from_numpy(floats).view(6, SIZE, SIZE), intensities)
+    grey = np.random.default_rng(0).integers(0, 256, (2, 1, SIZE, SIZE), dtype=np.uint8)
+    ok, buf = cv2.imencode(".jpg", grey[1, 0], [cv2.IMWRITE_JPEG_QUALITY, 15])
+    assert np.array_equal(corrupt_uint8_pair(grey.copy(), "jpeg", 3, None)[1, 0], cv2.imdecode(buf, cv2.IMREAD_GRAYSCALE))
+    with pytest.raises(ValueError, match="acts on float intensities"):
+        corrupt_uint8_pair(grey, "noise", 3, None)
 
 
 # ----------------------------------------------------------------------------- point corruptions
@@ -243,6 +283,9 @@ def test_synthetic_keeps_corrupt_sigma_and_mixes_it_with_point_corruptions():
     clean = torch.cat([b["sigma"] for b in dm.test_dataloader()])
     assert torch.equal(mixed[6::2], torch.full((3,), 0.5)) and torch.equal(mixed[7::2], clean[7::2])
     assert torch.equal(split(dm)["input"][6::2], default["input"][6::2])
+    kinds = torch.cat([b["corruption"] for b in dm.test_dataloaders()["test_corrupted"]])
+    assert kinds.tolist() == [-1] * 6 + [0, 1] * 3
+    assert dm.corruption_kinds() == [("sigma", 0), ("outliers", 3)]  # sigma's strength is corrupt_sigma
 
 
 def test_shapenet_corrupted_split_is_per_sample_whatever_the_batch(tmp_path):
@@ -261,6 +304,9 @@ def test_shapenet_corrupted_split_is_per_sample_whatever_the_batch(tmp_path):
     a, b = split(dm), split(build(6))
     assert torch.equal(a["input"], b["input"]) and not torch.equal(a["input"], split(build(4, seed=1))["input"])
     assert a["corrupted"].view(-1, 6).tolist() == [[False] * 3 + [True] * 3] * (len(a["input"]) // 6)
+    kinds = torch.cat([b["corruption"] for b in dm.test_dataloaders()["test_corrupted"]])  # cycled cloud-major
+    assert kinds.view(-1, 6)[:2].tolist() == [[-1, -1, -1, 0, 1, 0], [-1, -1, -1, 1, 0, 1]]
+    assert dm.corruption_kinds() == [("dropout", 3), ("noise", 3)]
     clean = clean_inputs(dm)
     assert torch.equal(a["input"][~a["corrupted"]], clean[~a["corrupted"]])
     assert not torch.equal(a["input"][a["corrupted"]], clean[a["corrupted"]])
@@ -297,10 +343,51 @@ def test_train_evaluates_an_image_and_a_point_corruption(kitti_root, cfg_factory
                       f"data.cache_dir={kitti_root[0].parent / 'cache'}", "model.channels=[4,4,4,4,4,4,4]",
                       "model.hidden=8"],
             "synthetic": [*TINY_SYNTHETIC, "data.corruption=partial", "data.severity=2"]}
+    # test_errors_deg.csv: every test sample of both splits, with its corruption type and severity
+    types = {"kitti": [("noise", "5"), ("swap", "5")] * 2, "synthetic": [("partial", "2")] * 4}
     for name, args in runs.items():
-        metrics, objects = train(cfg_factory([*args, "data.corrupt_fraction=0.5"]))
+        cfg = cfg_factory([*args, "data.corrupt_fraction=0.5"])
+        metrics, objects = train(cfg)
         outputs = objects["module"].test_outputs
         assert torch.equal(outputs["test_corrupted"]["corrupted"], torch.arange(8) >= 4), name
         assert metrics["test_corrupted/corrupted_pct"] == 50.0 and metrics["test/corrupted_pct"] == 0.0
         errs = outputs["test_corrupted"]["err_deg"], outputs["test"]["err_deg"]
         assert torch.equal(errs[0][:4], errs[1][:4]) and not torch.equal(errs[0][4:], errs[1][4:]), name
+        with (Path(cfg.paths.output_dir) / "test_errors_deg.csv").open(newline="") as f:
+            rows = list(csv.reader(f))
+        assert rows[0] == ["err_deg", "split", "index", "corruption", "severity"], name
+        expected = [("test", str(i), "clean", "0") for i in range(8)]
+        expected += [("test_corrupted", str(i), "clean", "0") for i in range(4)]
+        expected += [("test_corrupted", str(4 + i), *t) for i, t in enumerate(types[name])]
+        assert [tuple(r[1:]) for r in rows[1:]] == expected, name
+        saved = torch.tensor([float(r[0]) for r in rows[1:]], dtype=torch.float64)
+        assert torch.allclose(saved, torch.cat([errs[1], errs[0]]).double(), atol=1e-6), name
+        assert read_test_errors(Path(cfg.paths.output_dir) / "test_errors_deg.csv") == [float(r[0]) for r in rows[1:9]]
+
+
+def test_error_rows_name_each_samples_corruption():
+    """test_errors_deg.csv's rows: clean samples ``clean``/0, corrupted ones their type and severity, and
+    ``corrupted``/0 where the data module names no type (no ``corruption`` output, or an unknown index)."""
+    from rotlearn.evaluate import test_error_rows
+
+    outputs = {"test": {"err_deg": torch.tensor([1.0, 2.0]), "corrupted": torch.tensor([False, False]),
+                        "index": torch.tensor([0, 1])},
+               "test_corrupted": {"err_deg": torch.tensor([1.0, 5.0, 6.0]), "corrupted": torch.tensor([False, True, True]),
+                                  "index": torch.tensor([0, 1, 2]), "corruption": torch.tensor([-1, 1, 2])},
+               "other_corrupted": {"err_deg": torch.tensor([7.0]), "corrupted": torch.tensor([True])}}
+    rows = test_error_rows(outputs, [("noise", 4), ("jpeg", 4)])
+    assert rows == [(1.0, "test", 0, "clean", 0), (2.0, "test", 1, "clean", 0), (1.0, "test_corrupted", 0, "clean", 0),
+                    (5.0, "test_corrupted", 1, "jpeg", 4), (6.0, "test_corrupted", 2, "corrupted", 0),
+                    (7.0, "other_corrupted", 0, "corrupted", 0)]
+
+
+def test_measure_corruptions_times_every_type_against_a_clean_pair(kitti_root):
+    """scripts/bench.py --data's corruption table: microseconds per pair, clean and per type, on one thread."""
+    from rotlearn.data.kitti import measure_corruptions
+
+    threads = torch.get_num_threads(), cv2.getNumThreads()
+    r = measure_corruptions(kitti_root[0], "00", image_size=16, n_pairs=4, repeats=1)
+    assert (r["pairs"], r["image_size"], r["severity"]) == (4, 16, 3)
+    assert list(r["us_per_pair"]) == ["clean", *IMAGE_CORRUPTIONS.names()]
+    assert all(v > 0 for v in r["us_per_pair"].values())
+    assert (torch.get_num_threads(), cv2.getNumThreads()) == threads

@@ -43,7 +43,7 @@ def dm(root, tmp_path, **kw) -> KittiDataModule:
 
 def test_targets_are_relative_rotations_of_the_poses(tmp_path):
     R_w = write_kitti(tmp_path / "k")
-    m = dm(tmp_path / "k", tmp_path, reverse_pairs=True)
+    m = dm(tmp_path / "k", tmp_path, reverse_pairs=True, mean=0.0, std=1.0)
     m.setup()
     assert m.input_shape == (6, 16, 16)
     test = m.test_datasets()["test"]
@@ -145,8 +145,8 @@ def test_shared_corruption_erases_one_rectangle_from_both_frames(tmp_path):
 def test_normalisation_and_the_erased_value(tmp_path):
     """data.mean / data.std normalise (x / 255 - mean) / std; the corruption then erases to 0 (intensity mean)."""
     write_kitti(tmp_path / "k", n_frames=9)
-    plain = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3)
-    norm = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3, mean=0.45, std=0.25)
+    plain = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3, mean=0.0, std=1.0)  # the paper's x / 255
+    norm = dm(tmp_path / "k", tmp_path, corrupt_fraction=0.5, seed=3)  # the default: mean 0.45, std 0.25
     for m in (plain, norm):
         m.setup()
     a = next(iter(plain.test_dataloaders()["test_corrupted"]))

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from conftest import QUIET_CLI, compose_config, run_script
+from rotlearn.artifacts import read_test_errors
 from rotlearn.data import build_datamodule
 from rotlearn.module import RotationModule, dedupe_by_index
 from rotlearn.so3 import angular_distance_deg
@@ -29,7 +30,7 @@ def test_ddp_cpu_metrics_cover_the_whole_test_set_once(tmp_path):
 
     metrics = json.loads((run / "metrics.json").read_text())
     assert metrics["epochs"] == 2
-    saved_errors = np.loadtxt(run / "test_errors_deg.csv", skiprows=1)
+    saved_errors = np.array(read_test_errors(run / "test_errors_deg.csv"))
     assert saved_errors.shape == (7,)  # each sample once, the padding repeat dropped
 
     # The whole test set in one process, with the weights the DDP run ended with.

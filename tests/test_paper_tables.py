@@ -87,7 +87,8 @@ def test_split_and_belief_tables(tmp_path):
 
 def test_shift_table_per_method_and_corruption(tmp_path):
     sweep = tmp_path / "shift"
-    for i, (corruption, severity, auroc) in enumerate((("noise", 1, 0.42), ("noise", 5, 0.99), ("blur", 3, 0.8))):
+    shifts = (("noise", 1, 0.42), ("noise", 5, 0.99), ("blur", 3, 0.8), (["noise", "blur"], 3, 0.7))
+    for i, (corruption, severity, auroc) in enumerate(shifts):
         m = {"rep": "A", "data": "kitti", "seed": 0, "test/dt/kept_pct": 75.0, "test_corrupted/dt/auroc": auroc,
              "test_corrupted/dt/aurc": 1.0 + i, "test_corrupted/entropy/auroc": 0.5}
         write_run(sweep / str(i), {"rep": {"name": "A"}, "data": {"name": "kitti", "corruption": corruption,
@@ -99,6 +100,9 @@ def test_shift_table_per_method_and_corruption(tmp_path):
     assert "| dt | noise | 1 | 0.420 <chance | 1.000 | 75.0 |" in text  # worse than chance is named
     assert "| dt | noise | 5 | 0.990 | 2.000 | 75.0 |" in text and "| dt | blur | 3 | 0.800 | 3.000 | 75.0 |" in text
     assert "| entropy | blur | 3 | 0.500 | - | - |" in text
+    assert "| dt | noise+blur | 3 | 0.700 | 4.000 | 75.0 |" in text  # one split cycling through two types
+    assert "| method | blur 3 | noise 1 | noise 5 | noise+blur 3 |" in text  # the AUROC matrix
+    assert "| dt | 0.80 | 0.42* | 0.99 | 0.70 |" in text and "| entropy | 0.50 | 0.50 | 0.50 | 0.50 |" in text
     assert (sweep / "shift.csv").read_text().startswith("method,corruption,severity,auroc,aurc_deg,clean_kept_pct")
 
 

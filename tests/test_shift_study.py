@@ -19,24 +19,27 @@ def callback(corruptions: str, severities: str) -> str:
 def test_sweep_end_evaluates_every_shift_and_tables_what_the_evaluations_measured(tmp_path):
     sweep = tmp_path / "sweep"
     proc = run_script("train.py", "-m", *TINY_SYNTHETIC, "data.n_test=16", "trainer.max_epochs=2", "logger=none",
-                      "seed=0,1", f"hydra.sweep.dir={sweep}", callback("noise,outliers", "5"), timeout=600)
+                      "seed=0,1", f"hydra.sweep.dir={sweep}", callback("noise,[noise,outliers]", "5"), timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "ood=ensemble: K = 2 members" in proc.stdout + proc.stderr
     with open(sweep / "shift" / "shift.csv") as f:
         rows = list(csv.DictReader(f))
     assert {(r["method"], r["corruption"], r["severity"]) for r in rows} == {
-        (m, c, "5") for m in ("dt", "dt_band", "entropy", "ensemble") for c in ("noise", "outliers")}
+        (m, c, "5") for m in ("dt", "dt_band", "entropy", "ensemble") for c in ("noise", "noise+outliers")}
     measured = {}  # each evaluation's own metrics.json, read here, against the table's cells
     for run in (sweep / "shift").iterdir():
         if (run / "metrics.json").is_file():
             cfg = OmegaConf.load(run / "config.yaml")
             assert cfg.ckpt_path.endswith("0_A_seed0/checkpoints/last.ckpt") and cfg.data.corrupt_fraction == 0.5
-            measured[str(cfg.data.corruption)] = json.loads((run / "metrics.json").read_text())
-    assert sorted(measured) == ["noise", "outliers"]
+            corruption = cfg.data.corruption
+            label = corruption if isinstance(corruption, str) else "+".join(corruption)
+            measured[label] = json.loads((run / "metrics.json").read_text())
+    assert sorted(measured) == ["noise", "noise+outliers"]
     for r in rows:
         assert float(r["auroc"]) == pytest.approx(measured[r["corruption"]][f"test_corrupted/{r['method']}/auroc"])
         assert float(r["clean_kept_pct"]) == pytest.approx(measured[r["corruption"]][f"test/{r['method']}/kept_pct"])
-    assert (sweep / "shift" / "shift.md").read_text().startswith("| method | corruption |")
+    text = (sweep / "shift" / "shift.md").read_text()
+    assert "| method | noise 5 | noise+outliers 5 |" in text and "| method | corruption | severity |" in text
 
 
 @pytest.mark.parametrize("bad, message", [
@@ -55,7 +58,9 @@ def test_shift_experiments_cover_every_corruption_of_their_data(name, registry):
     cfg = compose_config([f"experiment={name}"], return_hydra_config=True)
     study = cfg.hydra.callbacks.shift_study
     assert study._target_ == "rotlearn.shift_study.ShiftStudy"
-    assert set(study.corruptions) == set(registry.names()) and list(study.severities) == [1, 3, 5]
-    assert DATAMODULES.get(cfg.data.name).check_corruption(list(study.corruptions)) == tuple(study.corruptions)
+    *single, together = study.corruptions
+    assert set(single) == set(registry.names()) == set(together) and list(study.severities) == [1, 3, 5]
+    assert DATAMODULES.get(cfg.data.name).check_corruption(list(single)) == tuple(single)
+    assert "ood.any.methods=[dt,ensemble]" in study.overrides
     assert str(cfg.hydra.sweeper.params.seed) == "0,1,2" and cfg.hydra.mode.name == "MULTIRUN"
     assert "sweep_summary" in cfg.hydra.callbacks  # the sweep summary is kept

@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 from scipy.spatial.transform import Rotation
 
 from conftest import SMALL_SYNTHETIC, run_script
+from rotlearn.artifacts import read_test_errors
 from rotlearn.evaluate import calibration_curve
 from rotlearn.so3 import bingham_hdr_mass, bingham_sample
 from test_bingham_normalizer import oracle_laplace_inversion
@@ -184,7 +185,7 @@ def test_eval_reports_belief_metrics_and_entropy_ood(belief_run, tmp_path):
 
     # The same test set as the training run's: its per-sample errors, and its test loss (the mean NLL:
     # loss=bingham with chordal_weight 0) computed in the training loop.
-    errors = np.loadtxt(run_dir / "test_errors_deg.csv", skiprows=1)
+    errors = np.array(read_test_errors(run_dir / "test_errors_deg.csv"))
     assert len(errors) == 64 and m["test/err_mean_deg"] == pytest.approx(errors.mean(), abs=1e-4)
     assert -m["test/log_likelihood"] == pytest.approx(train_metrics["test/loss"], abs=1e-4)
 

@@ -22,7 +22,8 @@ class RotationDataModule(L.LightningDataModule):
     - Batches are dicts with ``"input"`` (B, *input_shape) float32 and ``"target"`` (B, 3, 3)
       rotation matrices; validation, test and OOD-fitting batches also carry ``"index"`` (B,), each
       sample's position in its set (DDP outputs are de-duplicated by it), and corrupted splits
-      ``"corrupted"`` (B,) bool.
+      ``"corrupted"`` (B,) bool and ``"corruption"`` (B,) int64, each sample's corruption type, an
+      index into :meth:`corruption_kinds` (-1: clean).
     - :meth:`test_dataloaders` names the test splits, the clean one first (``test``, or the first of
       a module's named splits); ``<split>_corrupted`` is ``<split>`` with some samples corrupted;
       ``test_dataloader()`` is the first, clean split.
@@ -53,6 +54,12 @@ class RotationDataModule(L.LightningDataModule):
         Batches of a ``*_corrupted`` split carry ``"corrupted"`` (B,) bool flags.
         """
         return {"test": self.test_dataloader()}
+
+    def corruption_kinds(self) -> list[tuple[str, int]]:
+        """``(name, severity)`` of each corruption type, in the order the ``"corruption"`` index of
+        corrupted batches refers to: the module's ``corruption`` names (``data.corruption``) at its
+        ``severity`` (``data.severity``); none for a module without them."""
+        return [(name, int(getattr(self, "severity", 0))) for name in getattr(self, "corruption", ())]
 
     def ood_fit_dataloader(self) -> DataLoader:
         """Samples of the training distribution that OOD methods fit their thresholds on: a fixed,

@@ -6,7 +6,10 @@ Each corruption is a function registered in :data:`IMAGE_CORRUPTIONS` or :data:`
 with its five parameters in ``fn.levels`` (``fn.levels[severity - 1]``).
 
 Image corruptions act on a pair ``frames`` (2, C, H, W) float32, intensities in [0, 1] (before
-the normalisation ``(x - mean) / std``); ``S`` is the frame side in pixels:
+the normalisation ``(x - mean) / std``), except those registered with ``uint8=True`` (``fn.uint8``:
+jpeg), which act on the pair's 8-bit frames (2, C, H, W) uint8, as stored, and return uint8: the data
+module then skips a round trip through float for them, and :func:`corrupt_pair` converts for callers
+with float frames. ``S`` is the frame side in pixels:
 
 =========== ====================================================== ======================================
 name        what                                                   parameter at severity 1 / 2 / 3 / 4 / 5
@@ -79,10 +82,11 @@ IMAGE_CORRUPTIONS: Registry[Callable[..., np.ndarray]] = Registry("image corrupt
 POINT_CORRUPTIONS: Registry[Callable[..., np.ndarray]] = Registry("point corruption")
 
 
-def _corruption(registry: Registry, name: str, levels: tuple):
-    """Register ``fn`` under ``name`` with its five severity parameters ``levels``."""
+def _corruption(registry: Registry, name: str, levels: tuple, uint8: bool = False):
+    """Register ``fn`` under ``name`` with its five severity parameters ``levels``; ``uint8``: an image
+    corruption of 8-bit frames (see the module docstring)."""
     def decorate(fn):
-        fn.levels = levels
+        fn.levels, fn.uint8 = levels, uint8
         return registry.register(name)(fn)
 
     return decorate
@@ -235,15 +239,29 @@ def contrast(frames: np.ndarray, factor: float, ctx: PairContext) -> np.ndarray:
     return frames
 
 
-@_corruption(IMAGE_CORRUPTIONS, "jpeg", (25, 18, 15, 10, 7))
+@_corruption(IMAGE_CORRUPTIONS, "jpeg", (25, 18, 15, 10, 7), uint8=True)
 def jpeg(frames: np.ndarray, quality: int, ctx: PairContext) -> np.ndarray:
-    _, c, h, w = frames.shape
+    """Each frame of the 8-bit pair (2, C, H, W) uint8 JPEG-encoded and decoded by OpenCV (its default
+    4:2:0 chroma subsampling), in place.
+
+    On the 8-bit frames the data module stores, as a codec sees them: the float pipeline's round trip
+    (8 bits to float, back to 8 bits for the codec, float again) cost a quarter of the corruption's
+    time and changed nothing (the 8-bit values survive it exactly).
+    """
+    c = frames.shape[1]
     read = cv2.IMREAD_GRAYSCALE if c == 1 else cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION
-    u8 = cv2.convertScaleAbs(frames.reshape(-1, w), alpha=255.0).reshape(frames.shape)  # rounded to 8 bits
-    for frame, planes in zip(frames, u8):
-        ok, buf = cv2.imencode(".jpg", cv2.merge(list(planes[::-1])), [cv2.IMWRITE_JPEG_QUALITY, int(quality)])  # BGR
-        frame[...] = cv2.imdecode(buf, read).reshape(h, w, c)[..., ::-1].transpose(2, 0, 1)
-    frames *= np.float32(1.0 / 255.0)
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality)]
+    for frame in frames:
+        image = frame[0] if c == 1 else cv2.merge((frame[2], frame[1], frame[0]))  # BGR, as cv2 encodes
+        ok, buf = cv2.imencode(".jpg", image, params)
+        if not ok:
+            raise RuntimeError(f"OpenCV could not JPEG-encode a {image.shape} frame")
+        decoded = cv2.imdecode(buf, read)
+        if c == 1:
+            frame[0] = decoded
+        else:
+            blue, green, red = cv2.split(decoded)
+            frame[0], frame[1], frame[2] = red, green, blue
     return frames
 
 
@@ -277,8 +295,26 @@ def foreign_pair(k: int, n: int, u: float) -> int:
 
 def corrupt_pair(frames: np.ndarray, name: str, severity: int, ctx: PairContext) -> np.ndarray:
     """Corruption ``name`` at ``severity`` of a pair (2, C, H, W) float32 in [0, 1], which it may
-    change in place; returns the corrupted pair (2, C, H, W) float32."""
+    change in place; returns the corrupted pair (2, C, H, W) float32.
+
+    A corruption of 8-bit frames (``fn.uint8``) gets ``frames`` rounded to 8 bits, and its result is
+    scaled back to [0, 1] (``v / 255`` in float32, as the data modules scale stored frames); on 8-bit
+    pairs, call it directly (:func:`corrupt_uint8_pair`)."""
     fn = IMAGE_CORRUPTIONS.get(name)
+    if fn.uint8:
+        w = frames.shape[-1]
+        u8 = cv2.convertScaleAbs(frames.reshape(-1, w), alpha=255.0).reshape(frames.shape)  # rounded to 8 bits
+        out = fn(u8, fn.levels[severity - 1], ctx)
+        return np.multiply(out, np.float32(1.0 / 255.0), out=frames, dtype=np.float32)
+    return fn(frames, fn.levels[severity - 1], ctx)
+
+
+def corrupt_uint8_pair(frames: np.ndarray, name: str, severity: int, ctx: PairContext) -> np.ndarray:
+    """Corruption ``name`` (one with ``fn.uint8``) at ``severity`` of an 8-bit pair (2, C, H, W) uint8,
+    which it may change in place; returns the corrupted pair (2, C, H, W) uint8."""
+    fn = IMAGE_CORRUPTIONS.get(name)
+    if not fn.uint8:
+        raise ValueError(f"image corruption {name!r} acts on float intensities; use corrupt_pair")
     return fn(frames, fn.levels[severity - 1], ctx)
 
 

@@ -36,9 +36,9 @@ from rotlearn.data.base import (
 from rotlearn.data.corruptions import (
     IMAGE_CORRUPTIONS,
     PairContext,
-    check_corruptions,
     check_severity,
     corrupt_pair,
+    corrupt_uint8_pair,
     cycled_kinds,
     erase_boxes,
     foreign_pair,
@@ -270,7 +270,8 @@ class SplitCorruption:
 class PairDataset(Dataset):
     """Pairs of frames with their relative rotation.
 
-    Item ``k``: ``{"input": (2C, H, W) float32, "target": (3, 3), "corrupted": () bool, "index": () k}``; the input is
+    Item ``k``: ``{"input": (2C, H, W) float32, "target": (3, 3), "corrupted": () bool, "corruption": int (the
+    pair's corruption type, an index into ``corruption.names``, -1 clean), "index": () k}``; the input is
     the two frames stacked on the channel axis, scaled to [0, 1], corrupted where ``corruption``
     says so (in intensity space; erase writes intensity ``mean``, i.e. 0 after the normalisation, as
     ``RandomErasing`` applied after normalisation) and normalised ``(x - mean) / std``.
@@ -291,9 +292,11 @@ class PairDataset(Dataset):
         self.corruption = corruption
         self.corrupted = corruption.kinds >= 0 if corruption is not None else torch.zeros(n, dtype=torch.bool)
         self._kinds = [-1] * n  # per-item reads from lists and numpy: torch indexing costs microseconds
+        self._uint8: list[bool] = []  # per corruption type: does it act on the 8-bit frames (fn.uint8)?
         if corruption is not None:
             self._kinds, self._ids = corruption.kinds.tolist(), corruption.ids.tolist()
             self._boxes = corruption.boxes.numpy()
+            self._uint8 = [IMAGE_CORRUPTIONS.get(name).uint8 for name in corruption.names]
         if not (len(self.targets) == len(self.corrupted) == n):
             raise ValueError("index, targets and the corruption must have the same length")
         self.mean, self.std = float(mean), float(std)
@@ -327,25 +330,31 @@ class PairDataset(Dataset):
         s, _, j = (int(v) for v in self.index[k])
         return np.multiply(self.stores[s][j], np.float32(1.0 / 255.0), dtype=np.float32)
 
-    def _corrupt(self, k: int, x: torch.Tensor) -> torch.Tensor:
-        """Pair ``k``'s corruption of its (2C, H, W) intensities ``x`` (changed in place or replaced)."""
+    def _corrupt(self, k: int, x: np.ndarray) -> np.ndarray:
+        """Pair ``k``'s corruption of its (2C, H, W) ``x``: float32 intensities, or for a corruption of
+        8-bit frames (``fn.uint8``) the stored uint8 frames (changed in place or replaced)."""
         c = self.corruption
-        frames = x.numpy().reshape(2, x.shape[0] // 2, *x.shape[1:])
+        kind = self._kinds[k]
+        frames = x.reshape(2, x.shape[0] // 2, *x.shape[1:])
         ctx = PairContext((*c.key, self._ids[k]), self._boxes[k], self.mean,
                           lambda u: self.second_frame(foreign_pair(k, len(self), u)))
-        out = corrupt_pair(frames, c.names[self._kinds[k]], c.severity, ctx)
-        return torch.from_numpy(out.reshape(x.shape))
+        out = (corrupt_uint8_pair if self._uint8[kind] else corrupt_pair)(frames, c.names[kind], c.severity, ctx)
+        return out.reshape(x.shape)
 
     def __getitem__(self, k: int) -> dict[str, torch.Tensor]:
         s, i, j = (int(v) for v in self.index[k])
         store = self.stores[s]
         pair = np.concatenate([store[i], store[j]], 0)
+        kind = self._kinds[k]
+        if kind >= 0 and self._uint8[kind]:  # corrupted before the scaling, in 8 bits
+            pair = self._corrupt(k, pair)
         x = torch.from_numpy(pair).float().mul_(1.0 / 255.0)
-        if self._kinds[k] >= 0:
-            x = self._corrupt(k, x)
+        if kind >= 0 and not self._uint8[kind]:
+            x = torch.from_numpy(self._corrupt(k, x.numpy()))
         if self.mean != 0.0 or self.std != 1.0:
             x.sub_(self.mean).div_(self.std)
-        return {"input": x, "target": self.targets[k], "corrupted": self.corrupted[k], "index": torch.tensor(k)}
+        return {"input": x, "target": self.targets[k], "corrupted": self.corrupted[k], "corruption": kind,
+                "index": torch.tensor(k)}
 
 
 #: ``data.corrupt_boxes``: erase draws a rectangle for each frame of a pair (the authors' code applies
@@ -370,6 +379,8 @@ class ImagePairDataModule(RotationDataModule):
     clean test split.
     """
 
+    corruption_registry = IMAGE_CORRUPTIONS
+
     #: How the dataset is called in messages ("KITTI") and what ``data.root`` must be.
     dataset_name: str = "image"
     root_help: str = "the dataset folder"
@@ -393,7 +404,7 @@ class ImagePairDataModule(RotationDataModule):
         self.cache_dir = Path(o.cache_dir).expanduser() if o.cache_dir else default_cache_dir(self.root)
         self.corrupt_fraction = check_range("data.corrupt_fraction", o.corrupt_fraction, 0.0, 1.0)
         self.corrupt_boxes = check_choice("data.corrupt_boxes", o.corrupt_boxes, CORRUPT_BOXES)
-        self.corruption = check_corruptions(o.corruption, IMAGE_CORRUPTIONS)
+        self.corruption = self.check_corruption(o.corruption)
         self.severity = check_severity(o.severity)
         self.seed = int(o.seed)
         self._train: PairDataset | None = None

@@ -48,11 +48,13 @@ import time
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 import torch
 
 from rotlearn.config_schema import KittiConfig, take_options
 from rotlearn.data.base import DATAMODULES, check_choice, check_positive_int, takes_options
+from rotlearn.data.corruptions import IMAGE_CORRUPTIONS, erase_boxes
 from rotlearn.data.images import (
     IMAGE_SUFFIXES,
     DataFormatError,
@@ -60,6 +62,7 @@ from rotlearn.data.images import (
     ImagePairDataModule,
     PairDataset,
     Preprocess,
+    SplitCorruption,
     normalise_seq_id,
 )
 
@@ -289,3 +292,51 @@ def measure_loading(root: str | Path, seq: str = "00", image_size: int = 224, ca
             shutil.rmtree(tmp, ignore_errors=True)
     return {"pairs": n, "image_size": int(image_size), "pairs_per_s_uncached": uncached,
             "pairs_per_s_cached": cached, "cache_build_s": build}
+
+
+def measure_corruptions(root: str | Path, seq: str = "00", image_size: int = 224, camera: str = "image_2",
+                        n_pairs: int = 200, severity: int = 3, repeats: int = 5, mean: float = 0.45,
+                        std: float = 0.25, clock=time.perf_counter) -> dict[str, Any]:
+    """The cost of each image corruption: microseconds per pair read from the frame cache, clean and
+    with every pair corrupted by each type at ``severity``, normalised by ``mean``, ``std``.
+
+    Each repeat reads the ``n_pairs`` consecutive pairs of ``seq`` once per type, in turn (so a change of
+    the machine's load touches every type alike); the result is the median over ``repeats``, timed by
+    ``clock`` (``time.thread_time``: CPU time, steadier on a loaded machine), on one thread (torch's and
+    OpenCV's, as in a DataLoader worker; restored after). The frame cache is built in a temporary folder
+    first. Returns: ``{"pairs", "image_size", "severity", "us_per_pair": {"clean":
+    ..., "<type>": ...}}``.
+    """
+    s = KittiSequence(Path(root), normalise_seq_id("seq", seq), camera)
+    pre = Preprocess(int(image_size), camera in ("image_0", "image_1"), mode="stretch")
+    n = min(int(n_pairs), len(s.frames) - 1)
+    k = torch.arange(n)
+    rows = torch.stack([torch.zeros(n, dtype=torch.long), k, k + 1], 1)
+    targets = torch.eye(3).expand(n, 3, 3)
+    tmp = tempfile.mkdtemp(prefix="rotlearn_kitti_bench_")
+    threads = torch.get_num_threads(), cv2.getNumThreads()
+    torch.set_num_threads(1)
+    cv2.setNumThreads(1)
+    try:
+        store = FrameStore(s.frames[:n + 1], pre, f"bench_{s.seq}", Path(tmp))
+        store.prepare()
+        clean = PairDataset([store], rows, targets, mean, std)
+        boxes = erase_boxes(n, int(image_size), severity, torch.Generator().manual_seed(0), shared=False)
+        sets = {"clean": clean, **{name: clean.with_corruption(SplitCorruption(
+            (name,), severity, torch.zeros(n, dtype=torch.long), boxes, k, (0,))) for name in IMAGE_CORRUPTIONS.names()}}
+        times: dict[str, list[float]] = {name: [] for name in sets}
+        for ds in sets.values():  # warm up: the memory map, the first calls of each corruption
+            for i in range(min(n, 5)):
+                ds[i]
+        for _ in range(int(repeats)):
+            for name, ds in sets.items():
+                t0 = clock()
+                for i in range(n):
+                    ds[i]
+                times[name].append((clock() - t0) / n * 1e6)
+    finally:
+        torch.set_num_threads(threads[0])
+        cv2.setNumThreads(threads[1])
+        shutil.rmtree(tmp, ignore_errors=True)
+    return {"pairs": n, "image_size": int(image_size), "severity": int(severity),
+            "us_per_pair": {name: float(np.median(t)) for name, t in times.items()}}

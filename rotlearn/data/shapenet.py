@@ -267,7 +267,8 @@ class CloudCorruption(NamedTuple):
 
 class _FixedRotations(Dataset):
     """Item ``k``: up to ``chunk`` of the fixed rotations of one cloud, as one batch (with
-    ``corruption``, its corrupted samples corrupted when read, and ``corrupted`` flags)."""
+    ``corruption``, its corrupted samples corrupted when read, ``corrupted`` flags and the
+    ``corruption`` type of each sample, -1 clean)."""
 
     def __init__(self, clouds: Clouds, R: torch.Tensor, chunk: int, corruption: CloudCorruption | None = None):
         self.clouds, self.R, self.corruption = clouds, R, corruption  # R: (n_clouds, n_rot, 3, 3)
@@ -293,6 +294,7 @@ class _FixedRotations(Dataset):
                 rng = sample_rng(key, first + r)
                 x[r] = torch.from_numpy(corrupt_points(x[r].numpy(), names[int(kinds[r])], severity, rng))
             batch["corrupted"] = kinds >= 0
+            batch["corruption"] = kinds.clone()
         return batch
 
 

@@ -145,10 +145,16 @@ class WahbaDataModule(RotationDataModule):
             rng = sample_rng((self.seed, CORRUPT_STREAM), k)
             x[k] = torch.from_numpy(corrupt_points(x[k].numpy(), name, self.severity, rng))
         sigma = torch.where(redrawn, torch.full_like(t["sigma"], self.corrupt_sigma), t["sigma"])
-        return TensorDictDataset(input=x, target=t["target"], sigma=sigma, corrupted=corrupted)
+        return TensorDictDataset(input=x, target=t["target"], sigma=sigma, corrupted=corrupted, corruption=kinds)
+
+    def corruption_kinds(self) -> list[tuple[str, int]]:
+        """``(name, severity)`` of each ``corruption`` type; ``sigma`` has no severity (its strength is
+        ``corrupt_sigma``): 0."""
+        return [(name, 0 if name == "sigma" else self.severity) for name in self.corruption]
 
     def test_dataloaders(self) -> dict[str, DataLoader]:
-        """``{"test": ...}``, plus ``"test_corrupted"`` (flags in ``"corrupted"``) when ``corrupt_fraction > 0``."""
+        """``{"test": ...}``, plus ``"test_corrupted"`` (flags in ``"corrupted"``, types in ``"corruption"``)
+        when ``corrupt_fraction > 0``."""
         self.setup()
         loaders = {"test": self.test_dataloader()}
         if self.corrupt_fraction > 0:

@@ -3,6 +3,6 @@ from rotlearn.models import (
     cnn,  # noqa: F401  (registers "cnn")
     pointnet,  # noqa: F401  (registers "pointnet")
 )
-from rotlearn.models.registry import MODELS, build_model
+from rotlearn.models.registry import MODELS, build_model, with_versioned_options
 
-__all__ = ["MODELS", "build_model"]
+__all__ = ["MODELS", "build_model", "with_versioned_options"]

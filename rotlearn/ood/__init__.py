@@ -1,5 +1,6 @@
 """OOD rejection: dispersion thresholding (DT, two-sided DT), the belief's entropy, the autoencoder
-baseline (AE), the epistemic baselines (deep ensemble, MC dropout), and their metrics."""
+baseline (AE), the epistemic baselines (deep ensemble, MC dropout), the combination rule (``any``: reject
+when any member rejects), and their metrics."""
 from rotlearn.ood.methods import OOD_METHODS, OODMethod, build_ood_method
 from rotlearn.ood.metrics import aurc, auroc, quantile_threshold, rejection_metrics, risk_coverage
 

@@ -3,10 +3,11 @@
 A method implements ``score(module, batch, params) -> (B,)``; ``prepare`` may train or load what
 the method needs (the autoencoder, the ensemble's members, the band of dt_band). Thresholds are
 fitted the same way for all methods: the ``q``-quantile of the scores on the training distribution
-(``rotlearn.ood.metrics``). The methods: the belief of A (``dt``, ``dt_band``, ``entropy``), the
-autoencoder (``ae``) and the epistemic baselines (``ensemble``, ``mcdropout``), which share one
-spread measure (:func:`rotation_spread_deg`). A new method subclasses ``OODMethod`` and registers
-itself; nothing else changes.
+(``rotlearn.ood.metrics``; :meth:`OODMethod.threshold`). The methods: the belief of A (``dt``,
+``dt_band``, ``entropy``), the autoencoder (``ae``) and the epistemic baselines (``ensemble``,
+``mcdropout``), which share one spread measure (:func:`rotation_spread_deg`), and the combination
+rule ``any`` (:class:`AnyRule`: reject when any member rejects). A new method subclasses
+``OODMethod`` and registers itself; nothing else changes.
 """
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ import torch
 from torch import nn
 
 from rotlearn.artifacts import CONFIG_FILE, digest, read_config, read_metrics
-from rotlearn.config_schema import AUTOENCODER_WIDTHS, AeOptions, EnsembleOptions, McDropoutOptions
+from rotlearn.config_schema import AUTOENCODER_WIDTHS, SCHEMAS, AeOptions, EnsembleOptions, McDropoutOptions
+from rotlearn.ood.metrics import quantile_threshold
 from rotlearn.registry import Registry
 from rotlearn.representations import belief_representations
 from rotlearn.so3 import angular_distance_deg, special_procrustes
@@ -49,6 +51,11 @@ class OODMethod:
     def score(self, module, batch: dict[str, torch.Tensor], params: torch.Tensor) -> torch.Tensor:
         """(B,) scores of a batch, given the rotation model's outputs ``params`` (B, n_params)."""
         raise NotImplementedError
+
+    def threshold(self, fit_scores: torch.Tensor, q: float) -> float:
+        """The threshold at quantile ``q`` (samples with ``score <= threshold`` are kept), from the scores
+        of the OOD fitting set: their ``q``-quantile (:func:`rotlearn.ood.quantile_threshold`)."""
+        return quantile_threshold(fit_scores, q)
 
 
 class BeliefScore(OODMethod):
@@ -448,3 +455,144 @@ class McDropout(OODMethod):
                 for m, mode in zip(drops, modes):
                     m.train(mode)
         return rotation_spread_deg(torch.stack(rotations)).to(params.dtype)
+
+
+# --------------------------------------------------------------------------------------------------
+# The combination rule
+# --------------------------------------------------------------------------------------------------
+
+def quantile_level(values: torch.Tensor, fit_sorted: torch.Tensor) -> torch.Tensor:
+    """(N,) values, (M,) ascending fitting values (M >= 2) -> (N,) their one-sided quantile levels.
+
+    Inside ``[fit[0], fit[-1]]``: the empirical CDF level ``F(x)`` in [0, 1] as the inverse of
+    ``torch.quantile``'s linear interpolation: the smallest ``t`` with ``quantile(fit, t) >= x``
+    (``F(fit[i]) = i / (M - 1)``, a repeated value taking its first position), so that ``F(x) <= t``
+    iff ``x <= quantile(fit, t)`` for every ``t`` in [0, 1]. Beyond the range it keeps growing with
+    ``x``: ``1 + (x - fit[-1]) / width`` above, ``(x - fit[0]) / width`` (negative) below, ``width``
+    the range's: the order of the values is kept (for AUROC and AURC). Computed in float64.
+    """
+    fit = fit_sorted.to(values.device, torch.float64)
+    x = values.double()
+    m = len(fit)
+    left = torch.searchsorted(fit, x)  # first fit >= x
+    exact = (left < m) & (fit[left.clamp(max=m - 1)] == x)
+    k = (left - 1).clamp(0, m - 2)
+    gap = fit[k + 1] - fit[k]
+    interp = (k + ((x - fit[k]) / torch.where(gap > 0, gap, 1.0)).clamp(0, 1)) / (m - 1)
+    level = torch.where(exact, left.double() / (m - 1), interp)
+    width = (fit[-1] - fit[0]).clamp_min(torch.finfo(torch.float64).tiny)
+    level = torch.where(x > fit[-1], 1 + (x - fit[-1]) / width, level)
+    return torch.where(x < fit[0], (x - fit[0]) / width, level)
+
+
+@OOD_METHODS.register("any")
+class AnyRule(OODMethod):
+    """The combination rule: a sample is rejected when any member method rejects it at its own threshold.
+
+    At quantile ``q`` (``ood.q``, the same for every member) member ``m`` rejects a sample whose score
+    is above its own threshold, the ``q``-quantile of its scores on the OOD fitting set; the rule keeps
+    a sample only if every member keeps it. Its score, for AUROC and AURC, is consistent with that:
+    the largest of the members' quantile levels (:func:`quantile_level`: where a sample's score lies in
+    the member's fitting scores, 0 at their minimum, 1 at their maximum), and its threshold at ``q``
+    is ``q`` itself (:meth:`threshold`, not a quantile of its own fitting scores), so that ``score <= q``
+    iff every member's score is at most its ``q``-quantile. On the fitting set the rule keeps at most
+    the fraction ``q`` (exactly ``q`` for a single member), less where the members reject different samples.
+
+    Members are built from their own options (``ood.<method>``: the ensemble's ``members`` or
+    ``sweep_dir``, the autoencoder's training, ...; their ``q`` is not used) and checked as on their
+    own: a member that does not apply fails :meth:`check_compatible`, naming it. ``prepare`` prepares
+    every member and collects its scores on the fitting set (one extra pass over it); each batch
+    then costs what its members cost.
+
+    Args:
+        methods: the member methods' names, at least two, each once (not ``any`` or ``all``).
+        **options: ``<method>=<its options>`` (a mapping), for members and others alike (those of
+            methods not in ``methods`` are ignored: the config holds a node for every method).
+    """
+
+    def __init__(self, methods: list[str] | None = None, **options: Any):
+        unknown = sorted(set(options) - set(OOD_METHODS.names()))
+        if unknown:
+            raise TypeError(f"OOD method 'any' has no option {', '.join(map(repr, unknown))}; its options: q, "
+                            f"methods, and one per method ({', '.join(OOD_METHODS.names())})")
+        self.members: list[OODMethod] = []
+        if methods is not None:
+            if isinstance(methods, str) or not isinstance(methods, (list, tuple)):
+                raise ValueError(f"ood.methods must be a list of OOD methods, e.g. [dt,ensemble], got {methods!r}")
+            valid = [n for n in OOD_METHODS.names() if n != self.registry_name]
+            for name in methods:
+                if name not in valid:
+                    raise ValueError(f"ood.methods: {name!r} is not a method ood=any can combine; valid: "
+                                     f"{', '.join(valid)}")
+            if len(set(methods)) != len(methods) or len(methods) < 2:
+                raise ValueError(f"ood.methods must name at least two different methods, got {list(methods)!r}")
+            for name in methods:
+                opts = dict(_plain(options.get(name)))
+                q, default = opts.pop("q", None), _default_q(name)
+                if q is not None and q != default:
+                    log.warning("ood=any: ood.%s.q=%r is not used: ood.q applies to every member", name, q)
+                self.members.append(build_ood_method(name, **opts))
+        self.fit_scores: dict[str, torch.Tensor] = {}
+
+    @classmethod
+    def of(cls, members: list[OODMethod]) -> "AnyRule":
+        """The rule over already built methods (from Python: any ``OODMethod`` instances with distinct names)."""
+        if len({m.name for m in members}) != len(members) or len(members) < 2:
+            raise ValueError("AnyRule.of needs at least two methods with different names")
+        rule = cls()
+        rule.members = list(members)
+        return rule
+
+    @property
+    def label(self) -> str:  # type: ignore[override]
+        return "any(" + ", ".join(m.label or m.name for m in self.members) + ")"
+
+    def check_compatible(self, module, datamodule) -> None:
+        if not self.members:
+            raise ValueError("ood=any needs the methods to combine: ood.methods=[dt,ensemble] (ood=all: "
+                             "ood.any.methods=[...]), their options in ood.<method>")
+        failed = []
+        for member in self.members:
+            try:
+                member.check_compatible(module, datamodule)
+            except ValueError as err:
+                failed.append(f"{member.name} ({err})")
+        if failed:
+            raise ValueError(f"ood=any: {'a member does' if len(failed) == 1 else 'members do'} not apply: "
+                             + "; ".join(failed))
+
+    def prepare(self, module, datamodule, out_dir, trainer=None) -> None:
+        for member in self.members:
+            member.prepare(module, datamodule, out_dir, trainer)
+        scores: dict[str, list[torch.Tensor]] = {m.name: [] for m in self.members}
+        was_training = module.training
+        module.eval()
+        with torch.inference_mode():
+            for batch in datamodule.ood_fit_dataloader():
+                batch = {k: v.to(module.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+                params = module(batch["input"])
+                for member in self.members:
+                    scores[member.name].append(member.score(module, batch, params).double().cpu())
+        module.train(was_training)
+        self.fit_scores = {name: torch.sort(torch.cat(v)).values for name, v in scores.items()}
+        if any(len(v) < 2 for v in self.fit_scores.values()):
+            raise ValueError("ood=any needs at least 2 samples in the OOD fitting set")
+
+    def member_levels(self, module, batch, params) -> torch.Tensor:
+        """(K, B) float64: each member's :func:`quantile_level` of the batch's scores, in ``members`` order."""
+        return torch.stack([quantile_level(m.score(module, batch, params), self.fit_scores[m.name])
+                            for m in self.members])
+
+    def score(self, module, batch, params):
+        return self.member_levels(module, batch, params).amax(0)  # float64: compared with q exactly
+
+    def threshold(self, fit_scores: torch.Tensor, q: float) -> float:
+        """``q``: a sample is kept iff every member's level is at most ``q`` (see the class docstring)."""
+        quantile_threshold(fit_scores, q)  # the same checks as every method's (q in (0, 1], a fitting set)
+        return float(q)
+
+
+def _default_q(name: str) -> Any:
+    """The default ``q`` of OOD method ``name``'s config (its schema in :mod:`rotlearn.config_schema`)."""
+    schema = SCHEMAS["ood"].get(name)
+    return getattr(schema, "q", None) if schema is not None else None

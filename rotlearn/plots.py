@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import matplotlib
 
@@ -13,21 +13,32 @@ import numpy as np  # noqa: E402
 from rotlearn.results import _get, group_runs, read_history, test_errors  # noqa: E402
 
 
-def plot_learning_curves(runs: list[dict[str, Any]], path: Path) -> None:
-    """Fig. 3: 10/50/90th percentiles over trials of the mean train and held-out error per epoch (log scale)."""
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
-    for (rep,), group in group_runs(runs, ["rep.name"]).items():
-        for ax, key, title in ((axes[0], "train/err_mean_deg", "train"), (axes[1], "val/err_mean_deg", "held-out (val)")):
-            curves = [h[key] for h in map(read_history, group) if key in h]
-            if not curves:
-                continue
+def learning_curve_bands(runs: list[dict[str, Any]], key: str, by: Sequence[str] = ("rep.name",)
+                         ) -> dict[str, np.ndarray]:
+    """Per group of runs with the same values of the config keys ``by`` (label ``value`` for one key,
+    ``k=v, ...`` for several): the 10/50/90th percentiles over its runs of history column ``key`` per
+    epoch, (3, n epochs), over the epochs every run has."""
+    bands = {}
+    for values, group in group_runs(runs, by).items():
+        name = str(values[0]) if len(by) == 1 else ", ".join(f"{k}={v}" for k, v in zip(by, values))
+        curves = [h[key] for h in map(read_history, group) if key in h]
+        if curves:
             n = min(len(c) for c in curves)
-            stack = np.stack([c[:n] for c in curves])
-            p10, p50, p90 = np.nanpercentile(stack, [10, 50, 90], axis=0)
-            epochs = np.arange(1, n + 1)
-            (line,) = ax.plot(epochs, p50, label=f"{rep} ({len(curves)} trials)")
+            bands[f"{name} ({len(curves)} trials)"] = np.nanpercentile(np.stack([c[:n] for c in curves]),
+                                                                       [10, 50, 90], axis=0)
+    return bands
+
+
+def plot_learning_curves(runs: list[dict[str, Any]], path: Path, by: Sequence[str] = ("rep.name",)) -> None:
+    """Fig. 3: 10/50/90th percentiles over trials of the mean train and held-out error per epoch (log scale),
+    one curve per group of runs with the same values of the config keys ``by``."""
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4), sharey=True)
+    for ax, key, title in ((axes[0], "train/err_mean_deg", "train"), (axes[1], "val/err_mean_deg", "held-out (val)")):
+        for label, (p10, p50, p90) in learning_curve_bands(runs, key, by).items():
+            epochs = np.arange(1, len(p50) + 1)
+            (line,) = ax.plot(epochs, p50, label=label)
             ax.fill_between(epochs, p10, p90, alpha=0.25, color=line.get_color())
-            ax.set_title(f"{title} error")
+        ax.set_title(f"{title} error")
     for ax in axes:
         ax.set_yscale("log")
         ax.set_xlabel("epoch")

@@ -27,6 +27,8 @@ def main() -> int:
     parser.add_argument("--fig5b", action="store_true",
                         help="plot Fig. 5b (ShapeNet: held-out error percentiles per epoch, final test error boxes)")
     parser.add_argument("--box-by", default="data.phi_max", help="config key on the x axis of the box plot")
+    parser.add_argument("--curves-by", default="rep.name",
+                        help="--fig3: comma-separated config keys, one learning curve per combination of their values")
     args = parser.parse_args()
 
     runs, failed = collect_runs(args.root)
@@ -46,7 +48,7 @@ def main() -> int:
     write_csv(out / "results.csv", header, rows)
     print(table + notes)
     if args.fig3:
-        plot_learning_curves(runs, out / "fig3.png")
+        plot_learning_curves(runs, out / "fig3.png", by=args.curves_by.split(","))
         print(f"wrote {out / 'fig3.png'}")
     if args.fig4:
         plot_error_boxes(runs, out / "fig4.png", by=args.box_by)

@@ -120,3 +120,22 @@ def test_belief_summary_averages_seeds_per_setting():
     text = belief_summary(runs)
     assert "| rep.concentration=linear | none | 3 | 2.000 (1.000) | - | - | 5.667 (0.577) |" in text
     assert "| rep.concentration=log | none | 2 | 2.000 (1.414) | - | - | 7.500 (0.707) |" in text
+
+
+def test_learning_curves_group_by_any_config_keys(tmp_path):
+    """results.py --fig3 --curves-by: one band per combination of the keys' values, percentiles over its runs."""
+    from rotlearn.plots import learning_curve_bands
+
+    runs = []
+    for i, (norm, lr, curve) in enumerate((("none", 5e-4, [2.0, 2.0, 2.0]), ("batch", 2e-3, [3.0, 1.5, 1.0]),
+                                           ("batch", 2e-3, [5.0, 2.5, 1.2, 0.9]))):
+        run = tmp_path / str(i)
+        run.mkdir()
+        (run / "history.csv").write_text("epoch,val/err_mean_deg\n" + "".join(f"{e},{v}\n" for e, v in enumerate(curve)))
+        runs.append({"_dir": str(run), "_cfg": {"model": {"norm": norm}, "optim": {"lr": lr}, "rep": {"name": "A"}}})
+    bands = learning_curve_bands(runs, "val/err_mean_deg", by=("model.norm", "optim.lr"))
+    assert sorted(bands) == ["model.norm=batch, optim.lr=0.002 (2 trials)", "model.norm=none, optim.lr=0.0005 (1 trials)"]
+    batch = bands["model.norm=batch, optim.lr=0.002 (2 trials)"]
+    assert batch.shape == (3, 3)  # the epochs both runs have
+    assert batch[1].tolist() == [4.0, 2.0, 1.1]  # medians of (3, 5), (1.5, 2.5), (1.0, 1.2)
+    assert list(learning_curve_bands(runs, "val/err_mean_deg")) == ["A (3 trials)"]  # the default: per rep

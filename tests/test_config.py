@@ -341,6 +341,37 @@ def check_wahba_recipe(c):
     assert (c["trainer"]["max_epochs"], c["trainer"]["gradient_clip_val"]) == (250, 1.0)
 
 
+def check_belief_shapenet(c):
+    recipe = experiment("shapenet_recipe")
+    assert c["choices"]["data"] == "shapenet" and c["rep"]["name"] == "A" and c["ood"]["name"] == "all"
+    assert {k: c["data"][k] for k in ("n_points", "rotations_per_batch", "batches_per_epoch", "test_rotations")} == \
+        {k: recipe["data"][k] for k in ("n_points", "rotations_per_batch", "batches_per_epoch", "test_rotations")}
+    assert (c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == ("log", "nll", 30.0)
+    assert (c["choices"]["scheduler"], c["optim"]["lr"], c["trainer"]["gradient_clip_val"]) == ("onecycle", 3e-3, 1.0)
+    assert (c["calibrate"], c["data"]["val_source"], c["data"]["corrupt_fraction"]) == ("temperature", "train", 0.5)
+    assert c["trainer"]["max_epochs"] == 150 and c["hydra"]["mode"] != "MULTIRUN"
+
+
+def shift_experiment_claims(c, members: str, data: str, corruptions: list):
+    assert swept(c, "seed") == ["0", "1", "2"] and c["hydra"]["mode"] == "MULTIRUN"
+    assert c["choices"]["data"] == data
+    assert {k: v for k, v in c["model"].items()} == experiment(members)["model"]
+    study = c["hydra"]["callbacks"]["shift_study"]
+    assert study["corruptions"] == [*corruptions, corruptions] and study["severities"] == [1, 3, 5]
+    assert (study["corrupt_fraction"], study["ood"]) == (0.5, "all")
+    assert "ood.any.methods=[dt,ensemble]" in study["overrides"]
+
+
+def check_shift_kitti_demo(c):
+    shift_experiment_claims(c, "kitti_demo", "kitti", ["erase", "noise", "blur", "brightness", "contrast", "jpeg", "occlusion", "swap"])
+    assert {k: v for k, v in c["data"].items()} == experiment("kitti_demo")["data"]
+
+
+def check_shift_shapenet(c):
+    shift_experiment_claims(c, "shapenet_recipe", "shapenet", ["noise", "outliers", "dropout", "partial"])
+    assert c["data"]["val_source"] == "train" and c["optim"]["lr"] == experiment("shapenet_recipe")["optim"]["lr"]
+
+
 EXPERIMENT_CLAIMS = {name.removeprefix("check_"): check for name, check in globals().items()
                      if name.startswith("check_")}
 

@@ -363,3 +363,26 @@ def test_tiny_fig5_sweep_and_the_fig5b_plot(tmp_path):
     runs, _ = collect_runs(sweep)
     pooled = np.concatenate([test_errors(r) for r in runs if r["rep"] == "quat"])
     assert f"| quat | 2 | 4 | 12 | {pooled.mean():.3f} | {np.median(pooled):.3f} |" in fig5b
+
+
+def test_ood_fit_set_keeps_clouds_of_different_sizes_in_their_own_batches(tmp_path, cfg_factory):
+    """With data.n_points=null (the paper's first half of each cloud) the clouds differ in size: the OOD
+    fitting set is the first training epoch's batches as drawn, and every OOD method evaluates through it."""
+    from rotlearn.train import train
+
+    root = toy_benchmark(tmp_path / "toy", n_train=6, n_test=2)
+    d = dm(root, tmp_path, n_points=None, batches_per_epoch=5, val_source="train", n_val_clouds=1)
+    fit = list(d.ood_fit_dataloader())
+    first = list(dm(root, tmp_path, n_points=None, batches_per_epoch=5, val_source="train", n_val_clouds=1)
+                 .train_dataloader())
+    assert len(fit) == 5 and len({b["input"].shape[1] for b in fit}) > 1  # sizes differ between batches
+    for got, drawn in zip(fit, first):
+        assert torch.equal(got["input"], drawn["input"]) and torch.equal(got["target"], drawn["target"])
+    assert torch.equal(torch.cat([b["index"] for b in fit]), torch.arange(50))  # 5 clouds x 10 rotations
+    cfg = cfg_factory(["data=shapenet", f"data.root={root}", f"data.cache_dir={tmp_path / 'cache'}", "data.n_points=null",
+                       "data.test_rotations=4", "data.val_rotations=2", "data.val_source=train", "data.n_val_clouds=1",
+                       "data.corrupt_fraction=0.5", "ood=all", "model.point_channels=[16,32,64]",
+                       "model.head_channels=[32,16]"])
+    metrics, _ = train(cfg)
+    for method in ("dt", "dt_band", "entropy"):
+        assert 0.0 <= metrics[f"test_corrupted/{method}/auroc"] <= 1.0, method

@@ -164,6 +164,30 @@ def first_epoch(stream: EpochStream) -> TensorDictDataset:
     return TensorDictDataset(**{k: torch.cat([b[k] for b in drawn]) for k in drawn[0]})
 
 
+class BatchListDataset(Dataset):
+    """Pre-drawn batches served one per item, as drawn (for a ``DataLoader(batch_size=None)``): batches whose
+    samples cannot be stacked with other batches' (ShapeNet clouds of different sizes) stay whole. Each
+    batch gains ``"index"`` (B,): its samples' positions in the concatenation of all batches."""
+
+    def __init__(self, batches: list[dict[str, torch.Tensor]]):
+        self.batches, start = [], 0
+        for batch in batches:
+            n = len(batch["target"])
+            self.batches.append({**batch, "index": torch.arange(start, start + n)})
+            start += n
+
+    def __len__(self) -> int:
+        return len(self.batches)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        return self.batches[i]
+
+
+def first_epoch_batches(stream: EpochStream) -> BatchListDataset:
+    """The batches of ``stream``'s first epoch on rank 0, as drawn (:func:`first_epoch` without re-batching)."""
+    return BatchListDataset(list(stream.batches(stream.generator(0, 0))))
+
+
 def check_non_negative_int(key: str, value: Any) -> int:
     """``value`` as an int >= 0, or ``ValueError`` naming the config key ``key``."""
     if isinstance(value, bool) or int(value) < 0:

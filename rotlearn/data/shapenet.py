@@ -57,7 +57,7 @@ from rotlearn.data.base import (
     RotationDataModule,
     check_positive_int,
     check_range,
-    first_epoch,
+    first_epoch_batches,
     stream_generator,
     takes_options,
 )
@@ -397,9 +397,10 @@ class ShapeNetDataModule(RotationDataModule):
         return DataLoader(_TrainEpoch(self, TRAIN_STREAM), batch_size=None)
 
     def ood_fit_dataloader(self) -> DataLoader:
-        """The first epoch's training batches (epoch 0, rank 0), whatever the trainer's state."""
+        """The first epoch's training batches (epoch 0, rank 0) as drawn, whatever the trainer's state: one
+        cloud's rotations per batch, as clouds differ in size (``data.n_points=null``)."""
         self.setup()
-        return DataLoader(first_epoch(_TrainEpoch(self, TRAIN_STREAM)), batch_size=self.eval_batch_size)
+        return DataLoader(first_epoch_batches(_TrainEpoch(self, TRAIN_STREAM)), batch_size=None)
 
     def train_fingerprint(self) -> str:
         """Identifies the training stream: the training clouds, the protocol and the seed."""

@@ -1,9 +1,9 @@
 """The shift benchmark end to end: a Hydra callback run when a training sweep ends.
 
-``experiment=shift_kitti_demo`` (and ``shift_shapenet``, ``shift_synthetic``) train the members of a
+``experiment=shift_kitti_demo`` (and ``shift_shapenet``) train the members of a
 deep ensemble as a multirun over seeds; when the sweep ends, :class:`ShiftStudy` evaluates the first
 member with every OOD method (``ood=all``, the other members as the ensemble) on a test split whose last
-``corrupt_fraction`` is corrupted, once per corruption type x severity (an ``eval.py`` multirun into
+``corrupt_fraction`` is corrupted, once per corruption type x severity and for any list of types together (an ``eval.py`` multirun into
 ``<sweep>/shift``), and writes the table of ``scripts/ood_tables.py --shift`` there (``shift.md``,
 ``shift.csv``). Each evaluation is an ordinary eval.py run (its own metrics.json), so a failed one is
 recorded and the table is built from the others.

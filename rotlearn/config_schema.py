@@ -103,6 +103,7 @@ class ImageDataConfig:
     corruption: Any = "erase"         # erase, noise, blur, brightness, contrast, jpeg, occlusion, swap; a list cycles
     severity: int = 3                 # 1 mild ... 5 strong (docs/datasets.md); erase at 3 is the paper's
     seed: int = 0                     # seeds the shuffling and the corruption
+    ood_fit_pairs: Optional[int] = None  # OOD methods fit on this many training pairs, evenly spaced; null: all
 
 
 @dataclass
@@ -177,6 +178,13 @@ class DtBandOptions:
 
 
 @dataclass
+class SharpnessOptions:
+    """Image sharpness band: keep pairs whose log variance of the Laplacian lies in the central q-band of the training pairs'."""
+
+    q: Any = 0.75                     # as dt_band's: the band [(1-q)/2, (1+q)/2]-quantiles of the training pairs' sharpness
+
+
+@dataclass
 class EnsembleOptions:
     """Deep ensemble: the spread (deg) of the members' rotations around their chordal mean."""
 
@@ -229,6 +237,11 @@ class DtBandConfig(DtBandOptions, _Named):
 
 
 @dataclass
+class SharpnessConfig(SharpnessOptions, _Named):
+    name: str = "sharpness"
+
+
+@dataclass
 class EnsembleConfig(EnsembleOptions, _Named):
     name: str = "ensemble"
 
@@ -247,6 +260,7 @@ class AnyConfig(AnyOptions, _Named):
     entropy: EntropyOptions = field(default_factory=EntropyOptions)
     ae: AeOptions = field(default_factory=AeOptions)
     dt_band: DtBandOptions = field(default_factory=DtBandOptions)
+    sharpness: SharpnessOptions = field(default_factory=SharpnessOptions)
     ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)
     mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)
 
@@ -261,6 +275,7 @@ class AllConfig:
     entropy: EntropyOptions = field(default_factory=EntropyOptions)
     ae: AeOptions = field(default_factory=AeOptions)
     dt_band: DtBandOptions = field(default_factory=DtBandOptions)
+    sharpness: SharpnessOptions = field(default_factory=SharpnessOptions)  # image data only
     ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)  # skipped without members
     mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)  # skipped without model.dropout > 0
     any: AnyOptions = field(default_factory=AnyOptions)  # skipped without methods; members use the nodes above
@@ -425,7 +440,7 @@ class PointNetConfig:
 SCHEMAS: dict[str, dict[str, type]] = {
     "data": {"synthetic": SyntheticConfig, "shapenet": ShapeNetConfig, "kitti": KittiConfig, "mav": MavConfig},
     "ood": {"dt": DtConfig, "entropy": EntropyConfig, "ae": AeConfig, "dt_band": DtBandConfig,
-            "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "any": AnyConfig, "all": AllConfig},
+            "sharpness": SharpnessConfig, "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "any": AnyConfig, "all": AllConfig},
     "scheduler": SCHEDULER_SCHEMAS,
     "rep": {"A": ARep, "fisher": FisherRep, "euler": EulerRep},
     "loss": {"bingham": BinghamLossConfig, "nll": NLLLossConfig},

@@ -11,7 +11,7 @@ import math
 import statistics
 from typing import Any
 
-from rotlearn.artifacts import CALIBRATED, CALIBRATION_SCALE_KEY, parse_key
+from rotlearn.artifacts import CALIBRATED, CALIBRATION_SCALE_KEY, CORRUPTED_SUFFIX, parse_key
 from rotlearn.results import _flatten, _get, _with_defaults, differing_config_keys
 
 #: Table I of the paper (section VI-C): (seq, row) -> (normal err, normal kept %,
@@ -170,12 +170,25 @@ def shift_label(cfg: Any) -> tuple[str, int]:
     return label, int(_get(cfg, "data.severity") or 0)
 
 
-def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tuple[str, list[list[Any]]]:
+def corrupted_split(runs: list[dict[str, Any]]) -> str:
+    """The corrupted test split of a shift sweep: the one split named ``<clean>_corrupted`` with AUROCs
+    (``test_corrupted`` for KITTI, ShapeNet and synthetic; ``<name>_corrupted`` for a named MAV split)."""
+    names = sorted({k.split for r in runs for k in map(parse_key, r) if k is not None and k.metric == "auroc"
+                    and k.split.endswith(CORRUPTED_SUFFIX)})
+    if len(names) != 1:
+        raise ValueError(f"the runs have {len(names)} corrupted test splits with AUROCs ({', '.join(names) or 'none'}): "
+                         "name the one to tabulate (scripts/ood_tables.py --shift --split NAME)")
+    return names[0]
+
+
+def shift_table(runs: list[dict[str, Any]], split: str | None = None) -> tuple[str, list[list[Any]]]:
     """The shift benchmark: per OOD method and run (``data.corruption`` x ``data.severity``), the AUROC of
-    corrupted against clean samples and the AURC (deg) on ``split``, and the clean kept % on ``test``
-    at the method's threshold. An AUROC below 0.5 (the score ranks corrupted samples as *more*
-    trusted) is marked ``<chance``. The text holds the AUROCs as a method x shift matrix first, then
-    one line per method and shift."""
+    corrupted against clean samples and the AURC (deg) on ``split`` (default :func:`corrupted_split`), and
+    the clean kept % at the method's threshold on its clean copy (``split`` without ``_corrupted``). An
+    AUROC below 0.5 (the score ranks corrupted samples as *more* trusted) is marked ``<chance``. The
+    text holds the AUROCs as a method x shift matrix first, then one line per method and shift."""
+    split = split or corrupted_split(runs)
+    clean = split.removesuffix(CORRUPTED_SUFFIX)
     methods = sorted({k.method for r in runs for k in map(parse_key, r) if k is not None and k.method
                       and k.split == split and k.metric == "auroc" and k.q is None})
     shifts = sorted({shift_label(r["_cfg"]) for r in runs})
@@ -187,7 +200,7 @@ def shift_table(runs: list[dict[str, Any]], split: str = "test_corrupted") -> tu
             if run is None or f"{split}/{method}/auroc" not in run:
                 continue
             a, c, k = (run.get(f"{split}/{method}/auroc"), run.get(f"{split}/{method}/aurc"),
-                       run.get(f"test/{method}/kept_pct"))
+                       run.get(f"{clean}/{method}/kept_pct"))
             mark = " <chance" if isinstance(a, float) and a < 0.5 else ""
             auroc[method, shift] = f"{_fmt(a, 2)}{'*' if mark else ''}"
             lines.append(f"| {method} | {shift[0]} | {shift[1]} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")

@@ -47,7 +47,10 @@ def shift_eval_command(sweep_dir: Path, corruptions: Sequence[str | list[str]], 
 def write_shift_table(shift_dir: Path) -> str:
     """``shift.md`` and ``shift.csv`` of the evaluations under ``shift_dir``; returns the markdown."""
     runs, failed = collect_runs(shift_dir)
-    text, rows = shift_table(runs)
+    try:
+        text, rows = shift_table(runs)
+    except ValueError as err:  # no finished evaluation with a corrupted split
+        text, rows = f"No table: {err}", []
     if failed:
         text += f"\n\n{len(failed)} failed evaluations:\n" + "\n".join(f"- {f['_dir']}: {f.get('error')}" for f in failed)
     (shift_dir / "shift.md").write_text(text + "\n")

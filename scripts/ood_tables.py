@@ -45,6 +45,8 @@ def main() -> int:
     parser.add_argument("--shift", action="store_true",
                         help="AUROC / AURC / clean kept %% per OOD method x data.corruption x data.severity (an eval.py "
                              "sweep over corruptions)")
+    parser.add_argument("--split", default=None,
+                        help="--shift: the corrupted test split (default: the only one, e.g. test_corrupted)")
     parser.add_argument("--seqs", default="00,02,05", help="Table I: the test sequences, comma-separated")
     args = parser.parse_args()
 
@@ -55,7 +57,11 @@ def main() -> int:
     out = args.out or args.root
     out.mkdir(parents=True, exist_ok=True)
     if args.shift:
-        text, rows = shift_table(runs)
+        try:
+            text, rows = shift_table(runs, args.split)
+        except ValueError as err:
+            print(f"Error: {err}", file=sys.stderr)
+            return 1
         header = SHIFT_COLUMNS
         name = "shift"
     elif args.belief:

@@ -352,23 +352,40 @@ def check_belief_shapenet(c):
     assert c["trainer"]["max_epochs"] == 150 and c["hydra"]["mode"] != "MULTIRUN"
 
 
-def shift_experiment_claims(c, members: str, data: str, corruptions: list):
+IMAGE_SHIFTS = ["erase", "noise", "blur", "brightness", "contrast", "jpeg", "occlusion", "swap"]
+
+
+def shift_experiment_claims(c, members: str | None, data: str, corruptions: list, rule: str):
     assert swept(c, "seed") == ["0", "1", "2"] and c["hydra"]["mode"] == "MULTIRUN"
     assert c["choices"]["data"] == data
-    assert {k: v for k, v in c["model"].items()} == experiment(members)["model"]
+    if members is not None:
+        assert {k: v for k, v in c["model"].items()} == experiment(members)["model"]
     study = c["hydra"]["callbacks"]["shift_study"]
     assert study["corruptions"] == [*corruptions, corruptions] and study["severities"] == [1, 3, 5]
     assert (study["corrupt_fraction"], study["ood"]) == (0.5, "all")
-    assert "ood.any.methods=[dt,ensemble]" in study["overrides"]
+    assert f"ood.any.methods={rule}" in study["overrides"]
 
 
 def check_shift_kitti_demo(c):
-    shift_experiment_claims(c, "kitti_demo", "kitti", ["erase", "noise", "blur", "brightness", "contrast", "jpeg", "occlusion", "swap"])
+    shift_experiment_claims(c, "kitti_demo", "kitti", IMAGE_SHIFTS, "[dt,ae,sharpness]")
     assert {k: v for k, v in c["data"].items()} == experiment("kitti_demo")["data"]
+    assert "data.ood_fit_pairs=4000" in c["hydra"]["callbacks"]["shift_study"]["overrides"]
+
+
+def check_shift_mav_demo(c):
+    """mav_demo's recipe (network, scaling, rate, epochs), trained on outdoor_01's first 400 frames, tested on the rest."""
+    shift_experiment_claims(c, None, "mav", IMAGE_SHIFTS, "[dt,ae,sharpness]")
+    demo = experiment("mav_demo")
+    assert c["model"] == demo["model"] and c["optim"] == demo["optim"] and c["trainer"] == demo["trainer"]
+    for key in ("root", "image_size", "batch_size", "reverse_pairs", "mean", "std"):
+        assert c["data"][key] == demo["data"][key], key
+    assert c["data"]["splits"] == {"train": [{"seq": "outdoor_01", "frames": [0, 400]}],
+                                   "test_outdoor": [{"seq": "outdoor_01", "frames": [400, None]}]}
+    assert c["data"]["test_splits"] == ["test_outdoor"] and c["data"]["val_split"] == "test_outdoor"
 
 
 def check_shift_shapenet(c):
-    shift_experiment_claims(c, "shapenet_recipe", "shapenet", ["noise", "outliers", "dropout", "partial"])
+    shift_experiment_claims(c, "shapenet_recipe", "shapenet", ["noise", "outliers", "dropout", "partial"], "[dt,ensemble]")
     assert c["data"]["val_source"] == "train" and c["optim"]["lr"] == experiment("shapenet_recipe")["optim"]["lr"]
 
 

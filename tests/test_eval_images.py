@@ -17,11 +17,12 @@ def test_eval_py_on_a_kitti_checkpoint_with_every_method(tmp_path, cfg_factory):
     run_dir = Path(cfg.paths.output_dir)
     out = tmp_path / "eval"
     proc = run_script("eval.py", f"ckpt_path={run_dir}/checkpoints/last.ckpt", "ood=all", "ood.ae.epochs=1",
-                      "ood.ae.widths=[4,8]", "data.corrupt_fraction=0.5", f"hydra.run.dir={out}")
+                      "ood.ae.widths=[4,8]", "data.corrupt_fraction=0.5", "data.ood_fit_pairs=4",
+                      f"hydra.run.dir={out}")
     assert proc.returncode == 0, proc.stderr[-3000:]
     m = json.loads((out / "metrics.json").read_text())
     assert m["data"] == "kitti" and m["test_corrupted/corrupted_pct"] == pytest.approx(40.0)  # the last 2 of 5 pairs
-    for method in ("dt", "entropy", "ae"):
+    for method in ("dt", "entropy", "ae", "sharpness"):
         assert 0.0 <= m[f"test_corrupted/{method}/kept_pct"] <= 100.0
     bad = run_script("eval.py", f"ckpt_path={run_dir}/checkpoints/last.ckpt", "ood.qq=1")
     assert bad.returncode != 0 and "unknown config key 'ood.qq'" in bad.stderr and "Valid keys of ood" in bad.stderr

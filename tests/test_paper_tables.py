@@ -106,6 +106,22 @@ def test_shift_table_per_method_and_corruption(tmp_path):
     assert (sweep / "shift.csv").read_text().startswith("method,corruption,severity,auroc,aurc_deg,clean_kept_pct")
 
 
+def test_shift_table_finds_a_named_corrupted_split_and_asks_when_there_are_several(tmp_path):
+    """MAV: the corrupted copy of test split `test_outdoor` is `test_outdoor_corrupted`; its clean kept % is read
+    from `test_outdoor`. With two corrupted splits, --split names the one to tabulate."""
+    sweep = tmp_path / "shift"
+    m = {"rep": "A", "data": "mav", "seed": 0, "test_outdoor/dt/kept_pct": 70.0, "test_outdoor_corrupted/dt/auroc": 0.9,
+         "test_outdoor_corrupted/dt/aurc": 2.0, "test_indoor/dt/kept_pct": 10.0, "test_indoor_corrupted/dt/auroc": 0.6}
+    write_run(sweep / "0", {"rep": {"name": "A"}, "data": {"name": "mav", "corruption": "blur", "severity": 3}}, m)
+    script = [sys.executable, "scripts/ood_tables.py", str(sweep), "--shift"]
+    proc = subprocess.run(script, cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1 and "2 corrupted test splits with AUROCs (test_indoor_corrupted, test_outdoor_corrupted)" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    proc = subprocess.run([*script, "--split", "test_outdoor_corrupted"], cwd=REPO, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "| dt | blur | 3 | 0.900 | 2.000 | 70.0 |" in (sweep / "shift.md").read_text()
+
+
 def test_belief_summary_averages_seeds_per_setting():
     from rotlearn.paper_tables import belief_summary
 

@@ -9,6 +9,7 @@ from omegaconf import OmegaConf
 from conftest import TINY_SYNTHETIC, compose_config, run_script
 from rotlearn.data import DATAMODULES
 from rotlearn.data.corruptions import IMAGE_CORRUPTIONS, POINT_CORRUPTIONS
+from rotlearn.ood import OOD_METHODS
 
 
 def callback(corruptions: str, severities: str) -> str:
@@ -52,7 +53,7 @@ def test_bad_corruption_or_severity_stops_the_sweep_before_training(tmp_path, ba
     assert "Traceback" not in proc.stderr and not (tmp_path / "s").exists()
 
 
-@pytest.mark.parametrize("name, registry", [("shift_kitti_demo", IMAGE_CORRUPTIONS),
+@pytest.mark.parametrize("name, registry", [("shift_kitti_demo", IMAGE_CORRUPTIONS), ("shift_mav_demo", IMAGE_CORRUPTIONS),
                                             ("shift_shapenet", POINT_CORRUPTIONS)])
 def test_shift_experiments_cover_every_corruption_of_their_data(name, registry):
     cfg = compose_config([f"experiment={name}"], return_hydra_config=True)
@@ -61,6 +62,7 @@ def test_shift_experiments_cover_every_corruption_of_their_data(name, registry):
     *single, together = study.corruptions
     assert set(single) == set(registry.names()) == set(together) and list(study.severities) == [1, 3, 5]
     assert DATAMODULES.get(cfg.data.name).check_corruption(list(single)) == tuple(single)
-    assert "ood.any.methods=[dt,ensemble]" in study.overrides
+    rule = [o.split("=", 1)[1].strip("[]").split(",") for o in study.overrides if o.startswith("ood.any.methods=")]
+    assert len(rule) == 1 and len(rule[0]) >= 2 and set(rule[0]) <= set(OOD_METHODS.names()) - {"any"}
     assert str(cfg.hydra.sweeper.params.seed) == "0,1,2" and cfg.hydra.mode.name == "MULTIRUN"
     assert "sweep_summary" in cfg.hydra.callbacks  # the sweep summary is kept

@@ -21,7 +21,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, Subset
 
 from rotlearn.artifacts import atomic_path, digest, stat_digest
 from rotlearn.config_schema import ImageDataConfig
@@ -372,7 +372,7 @@ class ImagePairDataModule(RotationDataModule):
 
     ``__init__`` checks the options every image data module has (:class:`rotlearn.config_schema.ImageDataConfig`:
     root, image_size, reverse_pairs, mean, std, batch_size, eval_batch_size, num_workers, cache,
-    cache_dir, corrupt_fraction, corrupt_boxes, corruption, severity, seed) and sets them as attributes.
+    cache_dir, corrupt_fraction, corrupt_boxes, corruption, severity, seed, ood_fit_pairs) and sets them as attributes.
     Subclasses fill ``self._train`` (a PairDataset), ``self._val`` and ``self._test_splits`` (an
     ordered dict name -> PairDataset, each clean split followed by its ``<name>_corrupted`` copy,
     :meth:`named_test_splits`) in ``setup``, and set ``self._primary_test`` to the name of the first
@@ -407,6 +407,8 @@ class ImagePairDataModule(RotationDataModule):
         self.corruption = self.check_corruption(o.corruption)
         self.severity = check_severity(o.severity)
         self.seed = int(o.seed)
+        self.ood_fit_pairs = None if o.ood_fit_pairs is None else check_positive_int("data.ood_fit_pairs",
+                                                                                      o.ood_fit_pairs)
         self._train: PairDataset | None = None
         self._val: PairDataset | None = None
         self._test_splits: dict[str, PairDataset] = {}
@@ -425,9 +427,15 @@ class ImagePairDataModule(RotationDataModule):
         return self._loader(self._train, self.batch_size, shuffle=True)
 
     def ood_fit_dataloader(self) -> DataLoader:
-        """The training pairs in order (what OOD methods fit their thresholds on)."""
+        """The training pairs in order (what OOD methods fit their thresholds on); with ``data.ood_fit_pairs``
+        = n below their number N, the n pairs at ``round(linspace(0, N - 1, n))``, evenly spread over the
+        training sequences (fewer passes' worth of work for every method's fit, the same pairs every time)."""
         self.setup()
-        return self._loader(self._train, self.eval_batch_size, shuffle=False)
+        data: Dataset = self._train
+        n = len(self._train)
+        if self.ood_fit_pairs is not None and self.ood_fit_pairs < n:
+            data = Subset(self._train, torch.linspace(0, n - 1, self.ood_fit_pairs).round().long().tolist())
+        return self._loader(data, self.eval_batch_size, shuffle=False)
 
     def train_fingerprint(self) -> str:
         """Identifies the training stream: the training pairs, the batch size and the shuffling seed."""

@@ -4,7 +4,7 @@ A method implements ``score(module, batch, params) -> (B,)``; ``prepare`` may tr
 the method needs (the autoencoder, the ensemble's members, the band of dt_band). Thresholds are
 fitted the same way for all methods: the ``q``-quantile of the scores on the training distribution
 (``rotlearn.ood.metrics``; :meth:`OODMethod.threshold`). The methods: the belief of A (``dt``,
-``dt_band``, ``entropy``), the autoencoder (``ae``) and the epistemic baselines (``ensemble``,
+``dt_band``, ``entropy``), the frames' sharpness (``sharpness``), the autoencoder (``ae``) and the epistemic baselines (``ensemble``,
 ``mcdropout``), which share one spread measure (:func:`rotation_spread_deg`), and the combination
 rule ``any`` (:class:`AnyRule`: reject when any member rejects). A new method subclasses
 ``OODMethod`` and registers itself; nothing else changes.
@@ -87,22 +87,27 @@ class BeliefEntropy(BeliefScore):
         return module.rep.entropy(params)
 
 
-@OOD_METHODS.register("dt_band")
-class DispersionBand(BeliefScore):
-    """Two-sided DT: keep samples whose ``tr(Lambda)`` lies in the central band of the fitting set's.
+class TwoSidedBand(OODMethod):
+    """Base of two-sided methods: keep samples whose :meth:`statistic` lies in the central band of the
+    fitting set's.
 
-    ``prepare`` collects the dispersions of the OOD fitting set (one extra pass over it); the score is
-    :func:`two_sided_level` of a sample's dispersion: ``|2 F(d) - 1|`` with ``F`` the fitting set's
-    empirical CDF, so ``score <= t`` exactly when ``d`` is in the band of the ``(1 - t) / 2`` and
-    ``(1 + t) / 2`` quantiles of the fitting dispersions. The evaluation's threshold, the
-    ``q``-quantile of the fitting scores, is then ``t ~ q``: ``ood.q`` keeps the central fraction
-    ``q`` of the training distribution, too certain samples rejected as well as too uncertain ones.
+    ``prepare`` collects the statistic on the OOD fitting set (one extra pass over it; the rotation
+    model runs only if ``needs_params``); the score is :func:`two_sided_level` of a sample's statistic:
+    ``|2 F(s) - 1|`` with ``F`` the fitting set's empirical CDF, so ``score <= t`` exactly when ``s`` is
+    in the band of the ``(1 - t) / 2`` and ``(1 + t) / 2`` quantiles of the fitting statistics. The
+    evaluation's threshold, the ``q``-quantile of the fitting scores, is then ``t ~ q``: ``ood.q`` keeps
+    the central fraction ``q`` of the training distribution, rejecting samples on both sides of it.
     """
 
-    label = "DT band"
+    #: Whether :meth:`statistic` reads the rotation model's outputs (``params``).
+    needs_params: bool = True
 
     def __init__(self):
-        self.fit_dispersion: torch.Tensor | None = None
+        self.fit_statistic: torch.Tensor | None = None
+
+    def statistic(self, module, batch: dict[str, torch.Tensor], params: torch.Tensor | None) -> torch.Tensor:
+        """(B,) the statistic whose band is kept (``params`` is None when ``needs_params`` is False)."""
+        raise NotImplementedError
 
     def prepare(self, module, datamodule, out_dir, trainer=None) -> None:
         values = []
@@ -110,14 +115,69 @@ class DispersionBand(BeliefScore):
         module.eval()
         with torch.inference_mode():
             for batch in datamodule.ood_fit_dataloader():
-                values.append(module.rep.dispersion(module(batch["input"].to(module.device))).double().cpu())
+                batch = {k: v.to(module.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+                params = module(batch["input"]) if self.needs_params else None
+                values.append(self.statistic(module, batch, params).double().cpu())
         module.train(was_training)
-        self.fit_dispersion = torch.sort(torch.cat(values)).values
-        if len(self.fit_dispersion) < 2:
-            raise ValueError("ood=dt_band needs at least 2 samples in the OOD fitting set")
+        self.fit_statistic = torch.sort(torch.cat(values)).values
+        if len(self.fit_statistic) < 2:
+            raise ValueError(f"ood={self.name} needs at least 2 samples in the OOD fitting set")
 
     def score(self, module, batch, params):
-        return two_sided_level(module.rep.dispersion(params), self.fit_dispersion).to(params.dtype)
+        return two_sided_level(self.statistic(module, batch, params), self.fit_statistic).to(params.dtype)
+
+
+@OOD_METHODS.register("dt_band")
+class DispersionBand(BeliefScore, TwoSidedBand):
+    """Two-sided DT: keep samples whose ``tr(Lambda)`` lies in the central band of the fitting set's
+    (:class:`TwoSidedBand`): too certain samples are rejected as well as too uncertain ones."""
+
+    label = "DT band"
+
+    def statistic(self, module, batch, params):
+        return module.rep.dispersion(params)
+
+
+#: The 3 x 3 Laplacian kernel (OpenCV's ``cv2.Laplacian`` with ``ksize=1``).
+LAPLACIAN_KERNEL = ((0.0, 1.0, 0.0), (1.0, -4.0, 1.0), (0.0, 1.0, 0.0))
+
+
+def log_laplacian_variance(pair: torch.Tensor) -> torch.Tensor:
+    """(B, 2c, H, W) two stacked frames -> (B,) the mean over the two frames of ``log var(Laplacian(grey))``.
+
+    Each frame's grey image is the mean of its ``c`` channels; the Laplacian is taken on the interior
+    (``H - 2`` x ``W - 2`` pixels). The variance of the Laplacian is the usual focus / blur measure
+    (Pech-Pacheco et al., ICPR 2000). A flat frame (variance 0) counts as the smallest positive float64.
+    Computed in float64, H and W at least 3.
+    """
+    b, channels, h, w = pair.shape
+    if channels % 2 or h < 3 or w < 3:
+        raise ValueError(f"ood=sharpness needs image pairs (B, 2c, H, W) with H, W >= 3, got {tuple(pair.shape)}")
+    grey = pair.double().reshape(b * 2, channels // 2, h, w).mean(1, keepdim=True)
+    kernel = torch.tensor(LAPLACIAN_KERNEL, dtype=torch.float64, device=pair.device).view(1, 1, 3, 3)
+    variance = torch.nn.functional.conv2d(grey, kernel).flatten(1).var(1)
+    return variance.clamp_min(torch.finfo(torch.float64).tiny).log().view(b, 2).mean(1)
+
+
+@OOD_METHODS.register("sharpness")
+class SharpnessBand(TwoSidedBand):
+    """Image sharpness band: keep pairs whose :func:`log_laplacian_variance` lies in the central band
+    of the training pairs' (:class:`TwoSidedBand`). It reads the frames, not the rotation model: it
+    flags what changes the images' fine texture (blur, compression and noise, contrast, erased or
+    occluded regions), whether or not the network's belief notices. Image data only.
+    """
+
+    label = "sharpness"
+    needs_params = False
+
+    def check_compatible(self, module, datamodule) -> None:
+        shape = tuple(datamodule.input_shape)
+        if len(shape) != 3 or shape[0] % 2:
+            raise ValueError(f"ood=sharpness needs image pairs (input (2c, H, W)); data={datamodule.name!r} gives "
+                             f"input_shape {shape}")
+
+    def statistic(self, module, batch, params):
+        return log_laplacian_variance(batch["input"])
 
 
 def two_sided_level(values: torch.Tensor, fit_sorted: torch.Tensor) -> torch.Tensor:

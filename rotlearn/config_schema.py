@@ -179,7 +179,7 @@ class DtBandOptions:
 
 @dataclass
 class SharpnessOptions:
-    """Image sharpness band: keep pairs whose log variance of the Laplacian lies in the central q-band of the training pairs'."""
+    """Image sharpness band: keep pairs whose relative sharpness lies in the central q-band of the training pairs'."""
 
     q: Any = 0.75                     # as dt_band's: the band [(1-q)/2, (1+q)/2]-quantiles of the training pairs' sharpness
 

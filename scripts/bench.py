@@ -21,6 +21,11 @@ Sections (all by default; name some to run only those):
            ``scripts/make_demo_data.py`` in a temporary folder, ``rotlearn.data.kitti.measure_loading``),
            and the cost of each image corruption of the shift benchmark against a clean pair
            (``rotlearn.data.kitti.measure_corruptions``: types interleaved over repeats, medians).
+--ood      the evaluation path's cost on KITTI-layout demo data (``experiment=kitti_demo``'s network, rep=A,
+           64 px, untrained weights: the cost does not depend on them), through
+           ``rotlearn.evaluate.evaluate_model``: ``ood=dt`` (one model), ``ood=ensemble`` with K = 5 members,
+           and ``ood=dt`` with every pair of the corrupted test copy corrupted by each image corruption
+           (``data.corrupt_fraction=1``) against its clean copy; configurations interleaved over repeats.
 
 Writes ``<out-dir>/bench.md`` and ``bench.json`` (default outputs/bench) and, unless ``--docs ''``,
 docs/bench.md. ``--quick``: fewer repeats and epochs, 1e5 matrices for --verify (about a minute).
@@ -498,9 +503,83 @@ def data_section(args) -> tuple[list[str], dict]:
     return lines, {str(k): v for k, v in res.items()}
 
 
+def ood_section(args) -> tuple[list[str], dict]:
+    from rotlearn.data import build_datamodule
+    from rotlearn.data.corruptions import IMAGE_CORRUPTIONS
+    from rotlearn.evaluate import evaluate_model
+    from rotlearn.module import RotationModule
+    from rotlearn.ood import build_ood_method
+    from rotlearn.trainer import evaluation_trainer
+
+    tmp = Path(tempfile.mkdtemp(prefix="rotlearn_bench_ood_"))
+    frames = 201 if args.quick else 401
+    members = 5
+    try:
+        subprocess.run([sys.executable, str(REPO / "scripts" / "make_demo_data.py"), "--out", str(tmp), "--frames",
+                        str(frames), "--mav-frames", "20"], check=True, capture_output=True, cwd=REPO,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+        data = dict(root=str(tmp / "kitti"), image_size=64, test_seq="00", mean=0.45, std=0.25, batch_size=16,
+                    eval_batch_size=64, cache_dir=str(tmp / "cache"))
+        shape = tuple(build_datamodule("kitti", **data).input_shape)
+        paths = []
+        for k in range(members):
+            torch.manual_seed(k)
+            module = RotationModule(rep="A", model="cnn", input_shape=shape,
+                                    model_kwargs={"channels": [16, 32, 64, 128, 128, 128, 128], "hidden": 128,
+                                                  "norm": "none"})
+            paths.append(tmp / f"member{k}.ckpt")
+            torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
+                        "pytorch-lightning_version": "2"}, paths[-1])
+        model = RotationModule.load_from_checkpoint(paths[0]).eval()
+
+        def configs():
+            yield "dt", {}, lambda: [(build_ood_method("dt"), [0.75])]
+            yield f"ensemble (K = {members})", {}, lambda: [
+                (build_ood_method("ensemble", members=[str(p) for p in paths[1:]]), [0.75])]
+            yield "dt, clean copy", {"corrupt_fraction": 1e-6, "corruption": "erase", "severity": 3}, None  # no pair corrupted
+            for name in IMAGE_CORRUPTIONS.names():
+                yield f"dt, {name}", {"corrupt_fraction": 1.0, "corruption": name, "severity": 3}, None
+
+        evaluate_model(model, build_datamodule("kitti", **data), evaluation_trainer("cpu", str(tmp / "eval")),
+                       [(build_ood_method("dt"), [0.75])], tmp / "eval", plots=False)  # warm-up: the frame caches
+        times: dict[str, list[float]] = {}
+        for _ in range(2 if args.quick else 3):
+            for label, extra, methods in configs():
+                dm = build_datamodule("kitti", **data, **extra)
+                chosen = methods() if methods else [(build_ood_method("dt"), [0.75])]
+                trainer = evaluation_trainer("cpu", str(tmp / "eval"))
+                t0 = time.perf_counter()
+                evaluate_model(model, dm, trainer, chosen, tmp / "eval", plots=False)
+                times.setdefault(label, []).append(time.perf_counter() - t0)
+        dm = build_datamodule("kitti", **data)
+        dm.setup()
+        n_fit, n_test = len(dm.ood_fit_dataloader().dataset), len(dm.test_dataloader().dataset)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    med = {k: median(v) for k, v in times.items()}
+    one = med["dt"]
+    single = med["dt, clean copy"] - one  # the extra split alone, no pair of it corrupted
+    lines = ["## OOD evaluation cost", "",
+             f"KITTI-layout demo data ({frames} frames per sequence: {n_fit:,} training pairs, the OOD fitting set, and "
+             f"{n_test} test pairs of sequence 00), 64 px, `experiment=kitti_demo`'s network with untrained weights, "
+             "rep=A, `rotlearn.evaluate.evaluate_model` (the fitting set and the test splits through the test loop), "
+             "medians of interleaved repeats.", "",
+             "| evaluation | s | x one model (`ood=dt`) |", "|---|---:|---:|"]
+    lines += [f"| {label} | {med[label]:.2f} | {med[label] / one:.2f} |" for label in ("dt", f"ensemble (K = {members})")]
+    lines += ["", "A corrupted test copy (every pair corrupted at severity 3; `data.corrupt_fraction=1`) adds a split; "
+              "its cost against the same copy with no pair corrupted (`data.corrupt_fraction=1e-6`, "
+              f"{single:.2f} s more than `dt` for its {n_test} pairs) is (time - time of `dt`) / {single:.2f} s:", "",
+              "| corruption | s | corrupted split x clean split |", "|---|---:|---:|"]
+    for name in IMAGE_CORRUPTIONS.names():
+        extra = med[f"dt, {name}"] - one
+        lines.append(f"| {name} | {med[f'dt, {name}']:.2f} | {extra / single:.2f} |")
+    return lines, {"seconds": med, "members": members, "fit_pairs": n_fit, "test_pairs": n_test}
+
+
 # ------------------------------------------------------------------------------------------------
 
-SECTIONS = {"layers": layer_section, "verify": verify_section, "train": train_section, "data": data_section}
+SECTIONS = {"layers": layer_section, "verify": verify_section, "train": train_section, "data": data_section,
+            "ood": ood_section}
 
 
 def main():

@@ -12,7 +12,7 @@ import torch
 
 from rotlearn.data.corruptions import PairContext, corrupt_pair
 from rotlearn.ood import quantile_threshold
-from rotlearn.ood.methods import SharpnessBand, log_laplacian_variance
+from rotlearn.ood.methods import SharpnessBand, log_laplacian_variance, relative_sharpness
 from test_data_kitti import dm, write_kitti
 
 
@@ -23,30 +23,39 @@ def textured_pairs(n: int, seed: int = 0, size: int = 24) -> torch.Tensor:
     return x * (0.5 + torch.rand(n, 1, 1, 1, generator=g))
 
 
-def test_log_laplacian_variance_matches_opencv():
+def opencv_relative_sharpness(pair: np.ndarray) -> float:
+    """The statistic of one (6, H, W) pair with OpenCV: Laplacian (ksize 1) and 2x area downscaling."""
+    values = []
+    for frame in (pair[:3], pair[3:]):
+        grey = frame.mean(0)
+        half = cv2.resize(grey, (grey.shape[1] // 2, grey.shape[0] // 2), interpolation=cv2.INTER_AREA)
+        values.append(math.log(cv2.Laplacian(grey, cv2.CV_64F, ksize=1)[1:-1, 1:-1].var(ddof=1))
+                      - math.log(cv2.Laplacian(half, cv2.CV_64F, ksize=1)[1:-1, 1:-1].var(ddof=1)))
+    return float(np.mean(values))
+
+
+def test_relative_sharpness_matches_opencv():
     pairs = textured_pairs(5, size=20).double()
-    expected = []
-    for pair in pairs.numpy():
-        per_frame = []
-        for frame in (pair[:3], pair[3:]):
-            lap = cv2.Laplacian(frame.mean(0), cv2.CV_64F, ksize=1)[1:-1, 1:-1]  # the interior, as rotlearn's
-            per_frame.append(math.log(lap.var(ddof=1)))
-        expected.append(np.mean(per_frame))
-    torch.testing.assert_close(log_laplacian_variance(pairs), torch.tensor(expected, dtype=torch.float64))
-    grey = log_laplacian_variance(pairs[:, [0, 3]])  # one channel per frame
+    expected = torch.tensor([opencv_relative_sharpness(p) for p in pairs.numpy()], dtype=torch.float64)
+    torch.testing.assert_close(relative_sharpness(pairs), expected)
+    grey = relative_sharpness(pairs[:, [0, 3]])  # one channel per frame
     assert grey.shape == (5,) and torch.isfinite(grey).all()
 
 
-def test_log_laplacian_variance_falls_with_blur_rises_with_noise_and_is_finite_on_flat_frames():
+def test_relative_sharpness_falls_with_blur_rises_with_noise_ignores_contrast_and_is_finite_on_flat_frames():
     pairs = textured_pairs(8)
-    base = log_laplacian_variance(pairs)
-    blurred = log_laplacian_variance(torch.nn.functional.avg_pool2d(pairs, 3, stride=1, padding=1))
-    noisy = log_laplacian_variance(pairs + 0.5 * torch.randn(pairs.shape, generator=torch.Generator().manual_seed(1)))
+    base = relative_sharpness(pairs)
+    blurred = relative_sharpness(torch.nn.functional.avg_pool2d(pairs, 3, stride=1, padding=1))
+    noisy = relative_sharpness(pairs + 0.5 * torch.randn(pairs.shape, generator=torch.Generator().manual_seed(1)))
     assert (blurred < base).all() and (noisy > base).all()
-    flat = log_laplacian_variance(torch.zeros(2, 6, 8, 8))
-    assert torch.isfinite(flat).all() and (flat < base.min()).all()
-    with pytest.raises(ValueError, match="image pairs"):
-        log_laplacian_variance(torch.zeros(2, 3, 8, 8))
+    torch.testing.assert_close(relative_sharpness(3.0 * pairs + 1.0), base)  # a gain and an offset cancel
+    flat = relative_sharpness(torch.zeros(2, 6, 8, 8))
+    assert torch.isfinite(flat).all()
+    torch.testing.assert_close(log_laplacian_variance(torch.zeros(1, 1, 5, 5)),
+                               torch.tensor([math.log(torch.finfo(torch.float64).tiny)], dtype=torch.float64))
+    for bad in (torch.zeros(2, 3, 8, 8), torch.zeros(2, 6, 5, 8)):
+        with pytest.raises(ValueError, match="image pairs"):
+            relative_sharpness(bad)
 
 
 class NoForward(torch.nn.Module):
@@ -82,17 +91,17 @@ def test_sharpness_needs_image_pairs():
         SharpnessBand().check_compatible(None, SimpleNamespace(input_shape=(100, 6), name="synthetic"))
 
 
-def test_sharpness_flags_the_image_corruptions_that_remove_texture():
-    """On real corruption code (rotlearn.data.corruptions): blur at severity 3 lowers, noise raises the statistic."""
+def test_sharpness_flags_the_image_corruptions_that_change_the_finest_detail():
+    """On real corruption code (rotlearn.data.corruptions): blur and jpeg at severity 3 lower, noise raises the statistic."""
     pairs = textured_pairs(6, seed=5, size=32)
     pairs = (pairs - pairs.amin()) / (pairs.amax() - pairs.amin())  # in [0, 1], as stored frames
-    base = log_laplacian_variance(pairs)
-    for name, sign in (("blur", -1), ("noise", 1)):
+    base = relative_sharpness(pairs)
+    for name, sign in (("blur", -1), ("jpeg", -1), ("noise", 1)):
         out = []
         for i, p in enumerate(pairs):
             ctx = PairContext((0, i), np.zeros((2, 4), dtype=int), 0.0, lambda u: None)
             out.append(torch.from_numpy(corrupt_pair(p.view(2, 3, 32, 32).numpy().copy(), name, 3, ctx)).view(6, 32, 32))
-        assert (sign * (log_laplacian_variance(torch.stack(out)) - base) > 0).all(), name
+        assert (sign * (relative_sharpness(torch.stack(out)) - base) > 0).all(), name
 
 
 def test_ood_fit_pairs_takes_an_evenly_spread_subset(tmp_path):

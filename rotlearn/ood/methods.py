@@ -142,29 +142,41 @@ class DispersionBand(BeliefScore, TwoSidedBand):
 LAPLACIAN_KERNEL = ((0.0, 1.0, 0.0), (1.0, -4.0, 1.0), (0.0, 1.0, 0.0))
 
 
-def log_laplacian_variance(pair: torch.Tensor) -> torch.Tensor:
-    """(B, 2c, H, W) two stacked frames -> (B,) the mean over the two frames of ``log var(Laplacian(grey))``.
+def log_laplacian_variance(grey: torch.Tensor) -> torch.Tensor:
+    """(N, 1, H, W) grey images (H, W >= 3) -> (N,) ``log var(L)`` of their Laplacian ``L`` on the interior
+    (``H - 2`` x ``W - 2`` pixels), float64; a flat image (variance 0) counts as the smallest positive float64."""
+    kernel = torch.tensor(LAPLACIAN_KERNEL, dtype=torch.float64, device=grey.device).view(1, 1, 3, 3)
+    variance = torch.nn.functional.conv2d(grey.double(), kernel).flatten(1).var(1)
+    return variance.clamp_min(torch.finfo(torch.float64).tiny).log()
 
-    Each frame's grey image is the mean of its ``c`` channels; the Laplacian is taken on the interior
-    (``H - 2`` x ``W - 2`` pixels). The variance of the Laplacian is the usual focus / blur measure
-    (Pech-Pacheco et al., ICPR 2000). A flat frame (variance 0) counts as the smallest positive float64.
-    Computed in float64, H and W at least 3.
+
+def relative_sharpness(pair: torch.Tensor) -> torch.Tensor:
+    """(B, 2c, H, W) two stacked frames -> (B,) the mean over the two frames of
+    ``log var(L(g)) - log var(L(g_2))``, float64.
+
+    ``g`` is a frame's grey image (the mean of its ``c`` channels), ``g_2`` the same at half resolution
+    (2 x 2 means; an odd last row or column dropped), ``L`` the Laplacian (:func:`log_laplacian_variance`).
+    The variance of the Laplacian is the usual focus measure (Pech-Pacheco et al., ICPR 2000); its ratio
+    across two scales compares the finest detail with the next coarser one, so that it depends little on
+    how much texture a scene has (natural images have nearly the same spectrum slope) and not at all on
+    the frame's contrast (a gain cancels), but falls with blur and compression and rises with noise.
+    H and W at least 6.
     """
     b, channels, h, w = pair.shape
-    if channels % 2 or h < 3 or w < 3:
-        raise ValueError(f"ood=sharpness needs image pairs (B, 2c, H, W) with H, W >= 3, got {tuple(pair.shape)}")
+    if channels % 2 or h < 6 or w < 6:
+        raise ValueError(f"ood=sharpness needs image pairs (B, 2c, H, W) with H, W >= 6, got {tuple(pair.shape)}")
     grey = pair.double().reshape(b * 2, channels // 2, h, w).mean(1, keepdim=True)
-    kernel = torch.tensor(LAPLACIAN_KERNEL, dtype=torch.float64, device=pair.device).view(1, 1, 3, 3)
-    variance = torch.nn.functional.conv2d(grey, kernel).flatten(1).var(1)
-    return variance.clamp_min(torch.finfo(torch.float64).tiny).log().view(b, 2).mean(1)
+    half = torch.nn.functional.avg_pool2d(grey, 2)
+    return (log_laplacian_variance(grey) - log_laplacian_variance(half)).view(b, 2).mean(1)
 
 
 @OOD_METHODS.register("sharpness")
 class SharpnessBand(TwoSidedBand):
-    """Image sharpness band: keep pairs whose :func:`log_laplacian_variance` lies in the central band
-    of the training pairs' (:class:`TwoSidedBand`). It reads the frames, not the rotation model: it
-    flags what changes the images' fine texture (blur, compression and noise, contrast, erased or
-    occluded regions), whether or not the network's belief notices. Image data only.
+    """Image sharpness band: keep pairs whose :func:`relative_sharpness` lies in the central band of the
+    training pairs' (:class:`TwoSidedBand`). It reads the frames, not the rotation model: it flags what
+    changes the frames' finest detail against the next coarser scale (blur and compression: too smooth;
+    noise: too sharp), whether or not the network's belief notices, and is blind to what keeps it (a
+    change of brightness or contrast, erased or foreign regions). Image data only.
     """
 
     label = "sharpness"
@@ -177,7 +189,7 @@ class SharpnessBand(TwoSidedBand):
                              f"input_shape {shape}")
 
     def statistic(self, module, batch, params):
-        return log_laplacian_variance(batch["input"])
+        return relative_sharpness(batch["input"])
 
 
 def two_sided_level(values: torch.Tensor, fit_sorted: torch.Tensor) -> torch.Tensor:

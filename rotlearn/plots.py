@@ -234,3 +234,28 @@ def plot_fig8(rows: list[list[Any]], splits: list[str], path: Path, title: str =
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_shift_auroc(rows: list[list[Any]], path: Path, title: str = "") -> None:
+    """The shift benchmark as a heatmap: AUROC per OOD method (rows) and corruption x severity (columns),
+    from the rows of :func:`rotlearn.paper_tables.shift_table` (``[method, corruption, severity, auroc,
+    ...]``); 0.5 (chance) white, above blue, below (the score trusts corrupted samples more) red."""
+    methods = sorted({r[0] for r in rows})
+    shifts = sorted({(r[1], r[2]) for r in rows}, key=lambda s: (s[0].count("+"), s[0], s[1]))
+    grid = np.full((len(methods), len(shifts)), np.nan)
+    for method, corruption, severity, auroc, *_ in rows:
+        if isinstance(auroc, float):
+            grid[methods.index(method), shifts.index((corruption, severity))] = auroc
+    fig, ax = plt.subplots(figsize=(1.0 + 0.42 * len(shifts), 1.2 + 0.4 * len(methods)))
+    image = ax.imshow(grid, cmap="RdBu", vmin=0.0, vmax=1.0, aspect="auto")
+    for (i, j), v in np.ndenumerate(grid):
+        if np.isfinite(v):
+            ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=6, color="white" if abs(v - 0.5) > 0.35 else "black")
+    ax.set_yticks(range(len(methods)), methods, fontsize=7)
+    labels = [f"{'all' if '+' in c else c} {s}" for c, s in shifts]
+    ax.set_xticks(range(len(shifts)), labels, rotation=90, fontsize=7)
+    fig.colorbar(image, ax=ax, label="AUROC (corrupted vs clean)", fraction=0.03)
+    ax.set_title(title or "AUROC per method and corruption x severity", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

@@ -45,7 +45,8 @@ def shift_eval_command(sweep_dir: Path, corruptions: Sequence[str | list[str]], 
 
 
 def write_shift_table(shift_dir: Path) -> str:
-    """``shift.md`` and ``shift.csv`` of the evaluations under ``shift_dir``; returns the markdown."""
+    """``shift.md``, ``shift.csv`` and the AUROC heatmap ``shift.png`` of the evaluations under ``shift_dir``;
+    returns the markdown."""
     runs, failed = collect_runs(shift_dir)
     try:
         text, rows = shift_table(runs)
@@ -55,6 +56,10 @@ def write_shift_table(shift_dir: Path) -> str:
         text += f"\n\n{len(failed)} failed evaluations:\n" + "\n".join(f"- {f['_dir']}: {f.get('error')}" for f in failed)
     (shift_dir / "shift.md").write_text(text + "\n")
     write_csv(shift_dir / "shift.csv", SHIFT_COLUMNS, rows)
+    if rows:
+        from rotlearn.plots import plot_shift_auroc
+
+        plot_shift_auroc(rows, shift_dir / "shift.png", title=str(shift_dir))
     return text
 
 

@@ -10,7 +10,7 @@
         data.corruption=noise,outliers,dropout,partial data.severity=1,3,5
     python scripts/ood_tables.py outputs/eval/multiruns/<time> --shift     # AUROC / AURC per method x shift
 
-Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, belief.md/.csv, shift.md/.csv) into the directory
+Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, belief.md/.csv, shift.md/.csv and the AUROC heatmap shift.png) into the directory
 (or --out).
 """
 import argparse
@@ -30,7 +30,7 @@ from rotlearn.paper_tables import (  # noqa: E402
     split_table,
     table1,
 )
-from rotlearn.plots import plot_fig8, plot_split_errors  # noqa: E402
+from rotlearn.plots import plot_fig8, plot_shift_auroc, plot_split_errors  # noqa: E402
 from rotlearn.results import collect_runs, write_csv  # noqa: E402
 
 
@@ -64,6 +64,7 @@ def main() -> int:
             return 1
         header = SHIFT_COLUMNS
         name = "shift"
+        plot_shift_auroc(rows, out / "shift.png", title=str(args.root))
     elif args.belief:
         text, rows = belief_table(runs)
         text = f"Mean (sd) over seeds:\n\n{belief_summary(runs)}\n\nPer run:\n\n{text}"

@@ -104,6 +104,7 @@ def test_shift_table_per_method_and_corruption(tmp_path):
     assert "| method | blur 3 | noise 1 | noise 5 | noise+blur 3 |" in text  # the AUROC matrix
     assert "| dt | 0.80 | 0.42* | 0.99 | 0.70 |" in text and "| entropy | 0.50 | 0.50 | 0.50 | 0.50 |" in text
     assert (sweep / "shift.csv").read_text().startswith("method,corruption,severity,auroc,aurc_deg,clean_kept_pct")
+    assert (sweep / "shift.png").stat().st_size > 0
 
 
 def test_shift_table_finds_a_named_corrupted_split_and_asks_when_there_are_several(tmp_path):

@@ -41,6 +41,7 @@ def test_sweep_end_evaluates_every_shift_and_tables_what_the_evaluations_measure
         assert float(r["clean_kept_pct"]) == pytest.approx(measured[r["corruption"]][f"test/{r['method']}/kept_pct"])
     text = (sweep / "shift" / "shift.md").read_text()
     assert "| method | noise 5 | noise+outliers 5 |" in text and "| method | corruption | severity |" in text
+    assert (sweep / "shift" / "shift.png").stat().st_size > 0
 
 
 @pytest.mark.parametrize("bad, message", [

@@ -89,6 +89,8 @@ def test_sharpness_band_keeps_the_central_fraction_and_rejects_blurred_and_noisy
 def test_sharpness_needs_image_pairs():
     with pytest.raises(ValueError, match="ood=sharpness needs image pairs .* data='synthetic' gives input_shape \\(100, 6\\)"):
         SharpnessBand().check_compatible(None, SimpleNamespace(input_shape=(100, 6), name="synthetic"))
+    with pytest.raises(ValueError, match="H and W at least 6.* input_shape \\(6, 4, 4\\)"):
+        SharpnessBand().check_compatible(None, SimpleNamespace(input_shape=(6, 4, 4), name="kitti"))
 
 
 def test_sharpness_flags_the_image_corruptions_that_change_the_finest_detail():

@@ -1,13 +1,13 @@
 """OOD methods: per-sample scores (higher = less trusted) from a trained rotation model.
 
 A method implements ``score(module, batch, params) -> (B,)``; ``prepare`` may train or load what
-the method needs (the autoencoder, the ensemble's members, the band of dt_band). Thresholds are
+the method needs (the autoencoder, the ensemble's members, the bands of dt_band and sharpness). Thresholds are
 fitted the same way for all methods: the ``q``-quantile of the scores on the training distribution
 (``rotlearn.ood.metrics``; :meth:`OODMethod.threshold`). The methods: the belief of A (``dt``,
-``dt_band``, ``entropy``), the frames' sharpness (``sharpness``), the autoencoder (``ae``) and the epistemic baselines (``ensemble``,
-``mcdropout``), which share one spread measure (:func:`rotation_spread_deg`), and the combination
-rule ``any`` (:class:`AnyRule`: reject when any member rejects). A new method subclasses
-``OODMethod`` and registers itself; nothing else changes.
+``dt_band``, ``entropy``), the frames' sharpness (``sharpness``), the autoencoder (``ae``) and the
+epistemic baselines (``ensemble``, ``mcdropout``), which share one spread measure
+(:func:`rotation_spread_deg`), and the combination rule ``any`` (:class:`AnyRule`: reject when any
+member rejects). A new method subclasses ``OODMethod`` and registers itself; nothing else changes.
 """
 from __future__ import annotations
 
@@ -184,9 +184,9 @@ class SharpnessBand(TwoSidedBand):
 
     def check_compatible(self, module, datamodule) -> None:
         shape = tuple(datamodule.input_shape)
-        if len(shape) != 3 or shape[0] % 2:
-            raise ValueError(f"ood=sharpness needs image pairs (input (2c, H, W)); data={datamodule.name!r} gives "
-                             f"input_shape {shape}")
+        if len(shape) != 3 or shape[0] % 2 or min(shape[1:]) < 6:
+            raise ValueError(f"ood=sharpness needs image pairs (input (2c, H, W), H and W at least 6); "
+                             f"data={datamodule.name!r} gives input_shape {shape}")
 
     def statistic(self, module, batch, params):
         return relative_sharpness(batch["input"])

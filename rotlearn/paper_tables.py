@@ -170,6 +170,12 @@ def shift_label(cfg: Any) -> tuple[str, int]:
     return label, int(_get(cfg, "data.severity") or 0)
 
 
+def shift_header(label: str) -> str:
+    """A shift label for a table header: ``mix of N`` for more than three types together."""
+    n = label.count("+") + 1
+    return f"mix of {n}" if n > 3 else label
+
+
 def corrupted_split(runs: list[dict[str, Any]]) -> str:
     """The corrupted test split of a shift sweep: the one split named ``<clean>_corrupted`` with AUROCs
     (``test_corrupted`` for KITTI, ShapeNet and synthetic; ``<name>_corrupted`` for a named MAV split)."""
@@ -191,7 +197,7 @@ def shift_table(runs: list[dict[str, Any]], split: str | None = None) -> tuple[s
     clean = split.removesuffix(CORRUPTED_SUFFIX)
     methods = sorted({k.method for r in runs for k in map(parse_key, r) if k is not None and k.method
                       and k.split == split and k.metric == "auroc" and k.q is None})
-    shifts = sorted({shift_label(r["_cfg"]) for r in runs})
+    shifts = sorted({shift_label(r["_cfg"]) for r in runs}, key=lambda s: (s[0].count("+"), s))  # mixes last
     lines = ["| method | corruption | severity | AUROC | AURC (deg) | clean kept % |", "|---|---|---:|---:|---:|---:|"]
     rows, auroc = [], {}
     for method in methods:
@@ -205,8 +211,9 @@ def shift_table(runs: list[dict[str, Any]], split: str | None = None) -> tuple[s
             auroc[method, shift] = f"{_fmt(a, 2)}{'*' if mark else ''}"
             lines.append(f"| {method} | {shift[0]} | {shift[1]} | {_fmt(a, 3)}{mark} | {_fmt(c, 3)} | {_fmt(k, 1)} |")
             rows.append([method, *shift, a, c, k])
-    matrix = ["AUROC per method (rows) and corruption / severity (columns); * below 0.5 (chance):", "",
-              "| method | " + " | ".join(f"{c} {s}" for c, s in shifts) + " |", "|---" + "|---:" * len(shifts) + "|"]
+    matrix = ["AUROC per method (rows) and corruption / severity (columns); * below 0.5 (chance); "
+              "`mix of N`: one split cycling through N types:", "",
+              "| method | " + " | ".join(f"{shift_header(c)} {s}" for c, s in shifts) + " |", "|---" + "|---:" * len(shifts) + "|"]
     matrix += [f"| {m} | " + " | ".join(auroc.get((m, sh), "-") for sh in shifts) + " |" for m in methods]
     return "\n".join(matrix) + "\n\n" + "\n".join(lines), rows
 

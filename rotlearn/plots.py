@@ -10,6 +10,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from rotlearn.paper_tables import shift_header  # noqa: E402
 from rotlearn.results import _get, group_runs, read_history, test_errors  # noqa: E402
 
 
@@ -252,7 +253,7 @@ def plot_shift_auroc(rows: list[list[Any]], path: Path, title: str = "") -> None
         if np.isfinite(v):
             ax.text(j, i, f"{v:.2f}", ha="center", va="center", fontsize=6, color="white" if abs(v - 0.5) > 0.35 else "black")
     ax.set_yticks(range(len(methods)), methods, fontsize=7)
-    labels = [f"{'all' if '+' in c else c} {s}" for c, s in shifts]
+    labels = [f"{shift_header(c)} {s}" for c, s in shifts]
     ax.set_xticks(range(len(shifts)), labels, rotation=90, fontsize=7)
     fig.colorbar(image, ax=ax, label="AUROC (corrupted vs clean)", fraction=0.03)
     ax.set_title(title or "AUROC per method and corruption x severity", fontsize=8)

@@ -107,6 +107,17 @@ def test_shift_table_per_method_and_corruption(tmp_path):
     assert (sweep / "shift.png").stat().st_size > 0
 
 
+def test_shift_table_calls_a_split_of_many_types_a_mix_and_puts_it_last():
+    from rotlearn.paper_tables import shift_table
+
+    types = ["noise", "outliers", "dropout", "partial"]
+    runs = [{"_cfg": {"data": {"corruption": c, "severity": 3}}, "test_corrupted/dt/auroc": a, "test/dt/kept_pct": 75.0}
+            for c, a in ((types, 0.9), ("noise", 0.8), ("partial", 0.7))]
+    text, rows = shift_table(runs)
+    assert "| method | noise 3 | partial 3 | mix of 4 3 |" in text and "| dt | 0.80 | 0.70 | 0.90 |" in text
+    assert ["dt", "noise+outliers+dropout+partial", 3, 0.9, None, 75.0] in rows  # the long table keeps the types
+
+
 def test_shift_table_finds_a_named_corrupted_split_and_asks_when_there_are_several(tmp_path):
     """MAV: the corrupted copy of test split `test_outdoor` is `test_outdoor_corrupted`; its clean kept % is read
     from `test_outdoor`. With two corrupted splits, --split names the one to tabulate."""

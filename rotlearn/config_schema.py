@@ -117,7 +117,9 @@ class KittiConfig(ImageDataConfig):
     test_seq: Any = "00"              # paper: one model per test sequence 00, 02, 05
     train_seqs: Any = None            # null: the rest of 00,02,05,06,07,08,09,10; or e.g. ["01","02"]
     camera: str = "image_2"           # image_2/image_3 colour (6 input channels); image_0/image_1 grey (2)
-    val_stride: int = 1               # validation: every val_stride-th (clean) test pair
+    val_stride: int = 1               # validation: every val_stride-th (clean) pair of the validation sequence
+    val_seq: Any = None               # null: validate on the test sequence (the paper's protocol); or a sequence
+    #                                   held out from training (e.g. for calibrate=temperature, never fitted on the test set)
 
 
 @dataclass

@@ -64,6 +64,30 @@ def test_targets_are_relative_rotations_of_the_poses(tmp_path):
     assert batch["input"].shape[1:] == (6, 16, 16) and batch["target"].shape[1:] == (3, 3)
 
 
+def test_val_seq_validates_on_a_sequence_held_out_from_training(tmp_path):
+    R_w = write_kitti(tmp_path / "k", seqs=("00", "02", "05"), n_frames=5)
+    default = dm(tmp_path / "k", tmp_path, train_seqs=None, val_seq=5)
+    assert default.val_seq == "05" and default.train_seqs == ["02", "06", "07", "08", "09", "10"]
+    m = dm(tmp_path / "k", tmp_path, val_seq=5, reverse_pairs=False)
+    m.setup()
+    val = m._val
+    expected = np.stack([R_w["05"][k + 1].T @ R_w["05"][k] for k in range(4)])
+    got = torch.stack([val[i]["target"] for i in range(len(val))]).double()
+    assert len(val) == 4 and angular_distance_deg(got, torch.from_numpy(expected)).max() < 1e-3
+    as_test = dm(tmp_path / "k", tmp_path, test_seq="05", train_seqs=["02"], reverse_pairs=False)
+    as_test.setup()
+    assert all(torch.equal(val[i]["input"], as_test.test_datasets()["test"][i]["input"]) for i in range(4))
+    plain = dm(tmp_path / "k", tmp_path, train_seqs=["02"], reverse_pairs=False)
+    plain.setup()
+    assert len(plain._val) == len(plain.test_datasets()["test"])  # null: the test sequence (the paper's protocol)
+    assert plain.train_fingerprint() == dm(tmp_path / "k", tmp_path, train_seqs=["02"], reverse_pairs=False,
+                                           val_seq=None).train_fingerprint()
+    with pytest.raises(ValueError, match="data.val_seq 00 is the test sequence"):
+        dm(tmp_path / "k", tmp_path, val_seq="00")
+    with pytest.raises(ValueError, match=r"data.val_seq 02 is also in data.train_seqs \['02'\]"):
+        dm(tmp_path / "k", tmp_path, val_seq="02")
+
+
 def test_default_train_seqs_are_the_papers_rest_and_grey_camera(tmp_path):
     write_kitti(tmp_path / "k", grey_too=True)
     m = build_datamodule("kitti", root=str(tmp_path / "k"), test_seq=5, image_size=8, camera="image_0")

@@ -14,8 +14,10 @@ camera 1 coordinates to camera 2 coordinates). With ``reverse_pairs`` (the paper
 every training pair is also used reversed, ``[frame k+1, frame k]`` with target ``R_21^T``.
 
 Splits: training pairs from ``train_seqs`` (default: the paper's 00, 02, 05, 06, 07, 08, 09, 10
-without ``test_seq``); validation and test pairs from ``test_seq`` (validation: every
-``val_stride``-th test pair, clean; the paper reports the test sequence).
+without ``test_seq`` and ``val_seq``); test pairs from ``test_seq``; validation: every ``val_stride``-th
+clean pair of ``test_seq`` (``val_seq: null``, the paper's protocol, which reports the test sequence) or
+of ``val_seq``, a sequence held out from training (what ``calibrate=temperature`` needs, so that the
+belief's scale is never fitted on the test pairs).
 
 Corruption (OOD study, shift benchmark): with ``corrupt_fraction = f > 0`` the last ``round(f n)`` of
 the ``n`` test pairs are corrupted by ``corruption`` at ``severity`` (:mod:`rotlearn.data.corruptions`;
@@ -188,9 +190,13 @@ class KittiDataModule(ImagePairDataModule):
         o = take_options(KittiConfig, options, "data module 'kitti'")
         super().__init__(o)
         self.test_seq = normalise_seq_id("data.test_seq", o.test_seq)
+        self.val_seq = None if o.val_seq is None else normalise_seq_id("data.val_seq", o.val_seq)
+        if self.val_seq == self.test_seq:
+            raise ValueError(f"data.val_seq {self.val_seq} is the test sequence; set data.val_seq=null to validate on "
+                             "the test sequence (the paper's protocol), or name a sequence held out from training")
         train_seqs = o.train_seqs
         if train_seqs is None:
-            self.train_seqs = [s for s in PAPER_SEQUENCES if s != self.test_seq]
+            self.train_seqs = [s for s in PAPER_SEQUENCES if s not in (self.test_seq, self.val_seq)]
         else:
             if isinstance(train_seqs, (str, int)):
                 train_seqs = [train_seqs]
@@ -199,6 +205,8 @@ class KittiDataModule(ImagePairDataModule):
             raise ValueError("data.train_seqs is empty: at least one training sequence is needed")
         if self.test_seq in self.train_seqs:
             raise ValueError(f"data.test_seq {self.test_seq} is also in data.train_seqs {self.train_seqs}")
+        if self.val_seq is not None and self.val_seq in self.train_seqs:
+            raise ValueError(f"data.val_seq {self.val_seq} is also in data.train_seqs {self.train_seqs}")
         self.camera = check_choice("data.camera", o.camera, CAMERAS)
         if self.image_size < 8:
             raise ValueError(f"data.image_size must be at least 8, got {o.image_size}")
@@ -226,7 +234,8 @@ class KittiDataModule(ImagePairDataModule):
         if self._train is not None:
             return
         # Read and check every sequence's metadata first, so that a bad file fails before any decoding.
-        for seq in [self.test_seq, *self.train_seqs]:
+        held_out = [self.test_seq] + ([self.val_seq] if self.val_seq is not None else [])
+        for seq in [*held_out, *self.train_seqs]:
             self.sequences[seq] = KittiSequence(self.root, seq, self.camera)
         mode = "grey" if self.grey else "rgb"
         for seq, s in self.sequences.items():
@@ -236,9 +245,9 @@ class KittiDataModule(ImagePairDataModule):
             self.stores[seq] = store
         for store in self.stores.values():
             store.prepare()
-        stores = [self.stores[s] for s in [self.test_seq, *self.train_seqs]]
+        stores = [self.stores[s] for s in [*held_out, *self.train_seqs]]
         rows, targets = [], []
-        for sid, seq in enumerate(self.train_seqs, start=1):
+        for sid, seq in enumerate(self.train_seqs, start=len(held_out)):
             r, t = self._sequence_pairs(seq, self.reverse_pairs)
             r[:, 0] = sid
             rows.append(r)
@@ -246,11 +255,17 @@ class KittiDataModule(ImagePairDataModule):
         self._train = PairDataset(stores, torch.cat(rows), torch.cat(targets), mean=self.mean, std=self.std)
         r, t = self._sequence_pairs(self.test_seq, reverse=False)
         clean = PairDataset(stores, r, t, mean=self.mean, std=self.std)
-        self._val = clean.subset(torch.arange(0, len(clean), self.val_stride))
+        val = clean
+        if self.val_seq is not None:
+            r, t = self._sequence_pairs(self.val_seq, reverse=False)
+            r[:, 0] = 1
+            val = PairDataset(stores, r, t, mean=self.mean, std=self.std)
+        self._val = val.subset(torch.arange(0, len(val), self.val_stride))
         self._test_splits = self.named_test_splits("test", clean, CORRUPT_STREAM)
         self._primary_test = "test"  # test_dataloader(): the clean pairs
-        log.info("KITTI: %d training pairs from %s, %d test pairs from %s (%d corrupted)", len(self._train),
-                 ",".join(self.train_seqs), len(clean), self.test_seq, int(round(self.corrupt_fraction * len(clean))))
+        log.info("KITTI: %d training pairs from %s, %d test pairs from %s (%d corrupted), %d validation pairs from %s",
+                 len(self._train), ",".join(self.train_seqs), len(clean), self.test_seq,
+                 int(round(self.corrupt_fraction * len(clean))), len(self._val), self.val_seq or self.test_seq)
 
 
 def measure_loading(root: str | Path, seq: str = "00", image_size: int = 224, camera: str = "image_2",

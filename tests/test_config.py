@@ -367,14 +367,14 @@ def shift_experiment_claims(c, members: str | None, data: str, corruptions: list
 
 
 def check_shift_kitti_demo(c):
-    shift_experiment_claims(c, "kitti_demo", "kitti", IMAGE_SHIFTS, "[dt,ae,sharpness]")
+    shift_experiment_claims(c, "kitti_demo", "kitti", IMAGE_SHIFTS, "[dt,sharpness,ensemble]")
     assert {k: v for k, v in c["data"].items()} == experiment("kitti_demo")["data"]
     assert "data.ood_fit_pairs=4000" in c["hydra"]["callbacks"]["shift_study"]["overrides"]
 
 
 def check_shift_mav_demo(c):
     """mav_demo's recipe (network, scaling, rate, epochs), trained on outdoor_01's first 400 frames, tested on the rest."""
-    shift_experiment_claims(c, None, "mav", IMAGE_SHIFTS, "[dt,ae,sharpness]")
+    shift_experiment_claims(c, None, "mav", IMAGE_SHIFTS, "[dt,sharpness,ensemble]")
     demo = experiment("mav_demo")
     assert c["model"] == demo["model"] and c["optim"] == demo["optim"] and c["trainer"] == demo["trainer"]
     for key in ("root", "image_size", "batch_size", "reverse_pairs", "mean", "std"):

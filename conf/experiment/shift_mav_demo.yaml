@@ -2,7 +2,7 @@
 # The shift benchmark on the MAV demo (EuRoC layout of scripts/make_demo_data.py), end to end: three
 # members of experiment=mav_demo (seeds 0, 1, 2) trained on the first 400 frames of outdoor_01 as a
 # multirun; when the sweep ends, the shift_study callback (rotlearn/shift_study.py) evaluates seed 0 with
-# every OOD method (ood=all, with the rule `any` of dt, ae and sharpness as on the KITTI demo) on the rest of outdoor_01 (test_outdoor, 199 pairs, the second half
+# every OOD method (ood=all, with the rule `any` of dt, sharpness and the ensemble as on the KITTI demo) on the rest of outdoor_01 (test_outdoor, 199 pairs, the second half
 # corrupted), once per image corruption x severity 1, 3, 5 and once with all eight types together, and
 # writes <sweep>/shift/shift.md and shift.csv. The scene shift of the MAV study (indoor, transition) is
 # experiment=mav_demo's own splits; here the test frames come from the training flight.
@@ -51,5 +51,5 @@ hydra:
       severities: [1, 3, 5]
       corrupt_fraction: 0.5
       ood: all
-      overrides: ["ood.ae.epochs=3", "ood.ae.share_dir={sweep_dir}/autoencoders", "ood.any.methods=[dt,ae,sharpness]",
-                  "ood.any.q=[0.9,0.75]"]
+      overrides: ["ood.ae.epochs=3", "ood.ae.share_dir={sweep_dir}/autoencoders", "ood.any.methods=[dt,sharpness,ensemble]",
+                  "ood.any.q=[0.95,0.9]"]

@@ -7,7 +7,7 @@
 # half corrupted, once per image corruption x severity 1, 3, 5 and once with all eight types together
 # (27 eval.py runs in <sweep>/shift), and writes <sweep>/shift/shift.md and shift.csv (the tables of
 # scripts/ood_tables.py --shift). The methods fit on 4,000 of the 22,386 training pairs, evenly spread
-# (data.ood_fit_pairs), which makes each evaluation about 5x cheaper.
+# (data.ood_fit_pairs): ~1.7 min per evaluation on 2 CPU cores instead of ~4.
 #   python scripts/make_demo_data.py --out demo_data
 #   python train.py experiment=shift_kitti_demo
 # Other corruptions or severities: hydra.callbacks.shift_study.corruptions=[erase,noise]

@@ -512,7 +512,7 @@ def ood_section(args) -> tuple[list[str], dict]:
     from rotlearn.trainer import evaluation_trainer
 
     tmp = Path(tempfile.mkdtemp(prefix="rotlearn_bench_ood_"))
-    frames = 201 if args.quick else 401
+    frames = 201 if args.quick else 801
     members = 5
     try:
         subprocess.run([sys.executable, str(REPO / "scripts" / "make_demo_data.py"), "--out", str(tmp), "--frames",
@@ -542,15 +542,16 @@ def ood_section(args) -> tuple[list[str], dict]:
 
         evaluate_model(model, build_datamodule("kitti", **data), evaluation_trainer("cpu", str(tmp / "eval")),
                        [(build_ood_method("dt"), [0.75])], tmp / "eval", plots=False)  # warm-up: the frame caches
+        clock = time.process_time if args.clock == "cpu" else time.perf_counter
         times: dict[str, list[float]] = {}
-        for _ in range(2 if args.quick else 3):
+        for _ in range(2 if args.quick else 5):
             for label, extra, methods in configs():
                 dm = build_datamodule("kitti", **data, **extra)
                 chosen = methods() if methods else [(build_ood_method("dt"), [0.75])]
                 trainer = evaluation_trainer("cpu", str(tmp / "eval"))
-                t0 = time.perf_counter()
+                t0 = clock()
                 evaluate_model(model, dm, trainer, chosen, tmp / "eval", plots=False)
-                times.setdefault(label, []).append(time.perf_counter() - t0)
+                times.setdefault(label, []).append(clock() - t0)
         dm = build_datamodule("kitti", **data)
         dm.setup()
         n_fit, n_test = len(dm.ood_fit_dataloader().dataset), len(dm.test_dataloader().dataset)
@@ -563,16 +564,18 @@ def ood_section(args) -> tuple[list[str], dict]:
              f"KITTI-layout demo data ({frames} frames per sequence: {n_fit:,} training pairs, the OOD fitting set, and "
              f"{n_test} test pairs of sequence 00), 64 px, `experiment=kitti_demo`'s network with untrained weights, "
              "rep=A, `rotlearn.evaluate.evaluate_model` (the fitting set and the test splits through the test loop), "
-             "medians of interleaved repeats.", "",
+             f"medians of interleaved repeats, {'process CPU time' if args.clock == 'cpu' else 'wall clock'}.", "",
              "| evaluation | s | x one model (`ood=dt`) |", "|---|---:|---:|"]
     lines += [f"| {label} | {med[label]:.2f} | {med[label] / one:.2f} |" for label in ("dt", f"ensemble (K = {members})")]
-    lines += ["", "A corrupted test copy (every pair corrupted at severity 3; `data.corrupt_fraction=1`) adds a split; "
-              "its cost against the same copy with no pair corrupted (`data.corrupt_fraction=1e-6`, "
-              f"{single:.2f} s more than `dt` for its {n_test} pairs) is (time - time of `dt`) / {single:.2f} s:", "",
-              "| corruption | s | corrupted split x clean split |", "|---|---:|---:|"]
+    clean_copy = med["dt, clean copy"]
+    lines += ["", "A corrupted test copy (`data.corrupt_fraction=1`: every pair of it corrupted at severity 3) against the "
+              f"same evaluation with that copy clean (`data.corrupt_fraction=1e-6`, no pair corrupted: {clean_copy:.2f} s, "
+              f"{single:.2f} s more than `dt` for its {n_test} pairs): the whole evaluation's time, and the extra split's "
+              "alone (time - time of `dt`; small differences, noisy):", "",
+              "| corruption | s | x the evaluation with the copy clean | the split alone x clean split |", "|---|---:|---:|---:|"]
     for name in IMAGE_CORRUPTIONS.names():
-        extra = med[f"dt, {name}"] - one
-        lines.append(f"| {name} | {med[f'dt, {name}']:.2f} | {extra / single:.2f} |")
+        t = med[f"dt, {name}"]
+        lines.append(f"| {name} | {t:.2f} | {t / clean_copy:.2f} | {(t - one) / single:.2f} |")
     return lines, {"seconds": med, "members": members, "fit_pairs": n_fit, "test_pairs": n_test}
 
 
@@ -593,7 +596,8 @@ def main():
     ap.add_argument("--repeats", type=int, default=None, help="layer timing repeats (default 11, --quick 5)")
     ap.add_argument("--warmup", type=int, default=2)
     ap.add_argument("--clock", choices=["wall", "cpu"], default="wall",
-                    help="layer timings: wall-clock, or process CPU time (steadier on a loaded machine, with --threads 1)")
+                    help="layer and OOD-evaluation timings: wall-clock, or process CPU time (steadier on a loaded machine, "
+                         "with --threads 1)")
     ap.add_argument("--verify-n", type=int, default=None, help="matrices for --verify (default 1e6, --quick 1e5)")
     ap.add_argument("--train-repeats", type=int, default=1, help="interleaved repeats of the training runs")
     ap.add_argument("--shapenet-batches", type=int, default=20)

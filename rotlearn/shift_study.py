@@ -44,23 +44,33 @@ def shift_eval_command(sweep_dir: Path, corruptions: Sequence[str | list[str]], 
             "plots=false", f"hydra.sweep.dir={sweep_dir / SHIFT_DIR}", *overrides]
 
 
-def write_shift_table(shift_dir: Path) -> str:
-    """``shift.md``, ``shift.csv`` and the AUROC heatmap ``shift.png`` of the evaluations under ``shift_dir``;
-    returns the markdown."""
-    runs, failed = collect_runs(shift_dir)
-    try:
-        text, rows = shift_table(runs)
-    except ValueError as err:  # no finished evaluation with a corrupted split
-        text, rows = f"No table: {err}", []
+def write_shift_report(runs: list[dict[str, Any]], failed: list[dict[str, Any]], out_dir: Path,
+                       split: str | None = None, title: str = "") -> str:
+    """``shift.md``, ``shift.csv`` and the AUROC heatmap ``shift.png`` of evaluation runs (as
+    :func:`rotlearn.results.collect_runs` returns them) into ``out_dir``; returns the markdown. ``split``:
+    the corrupted split (default: the only one; ``ValueError`` from :func:`shift_table` if it is not unique)."""
+    from rotlearn.plots import plot_shift_auroc
+
+    text, rows = shift_table(runs, split)
     if failed:
         text += f"\n\n{len(failed)} failed evaluations:\n" + "\n".join(f"- {f['_dir']}: {f.get('error')}" for f in failed)
-    (shift_dir / "shift.md").write_text(text + "\n")
-    write_csv(shift_dir / "shift.csv", SHIFT_COLUMNS, rows)
+    (out_dir / "shift.md").write_text(text + "\n")
+    write_csv(out_dir / "shift.csv", SHIFT_COLUMNS, rows)
     if rows:
-        from rotlearn.plots import plot_shift_auroc
-
-        plot_shift_auroc(rows, shift_dir / "shift.png", title=str(shift_dir))
+        plot_shift_auroc(rows, out_dir / "shift.png", title=title or str(out_dir))
     return text
+
+
+def write_shift_table(shift_dir: Path) -> str:
+    """:func:`write_shift_report` of the evaluations under ``shift_dir``, into it; without a finished
+    evaluation with a corrupted split, ``shift.md`` says so."""
+    runs, failed = collect_runs(shift_dir)
+    try:
+        return write_shift_report(runs, failed, shift_dir)
+    except ValueError as err:  # no finished evaluation with a corrupted split
+        text = f"No table: {err}"
+        (shift_dir / "shift.md").write_text(text + "\n")
+        return text
 
 
 class ShiftStudy(Callback):

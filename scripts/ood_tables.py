@@ -22,16 +22,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rotlearn.paper_tables import (  # noqa: E402
     BELIEF_COLUMNS,
     BELIEF_LABELS,
-    SHIFT_COLUMNS,
     belief_summary,
     belief_table,
     reported_splits,
-    shift_table,
     split_table,
     table1,
 )
-from rotlearn.plots import plot_fig8, plot_shift_auroc, plot_split_errors  # noqa: E402
+from rotlearn.plots import plot_fig8, plot_split_errors  # noqa: E402
 from rotlearn.results import collect_runs, write_csv  # noqa: E402
+from rotlearn.shift_study import write_shift_report  # noqa: E402
 
 
 def main() -> int:
@@ -58,14 +57,12 @@ def main() -> int:
     out.mkdir(parents=True, exist_ok=True)
     if args.shift:
         try:
-            text, rows = shift_table(runs, args.split)
+            print(write_shift_report(runs, failed, out, args.split, title=str(args.root)))
         except ValueError as err:
             print(f"Error: {err}", file=sys.stderr)
             return 1
-        header = SHIFT_COLUMNS
-        name = "shift"
-        plot_shift_auroc(rows, out / "shift.png", title=str(args.root))
-    elif args.belief:
+        return 0
+    if args.belief:
         text, rows = belief_table(runs)
         text = f"Mean (sd) over seeds:\n\n{belief_summary(runs)}\n\nPer run:\n\n{text}"
         header = [*BELIEF_LABELS, *[key.format(belief="belief") for _, key in BELIEF_COLUMNS]]

@@ -258,7 +258,7 @@ class KittiDataModule(ImagePairDataModule):
         val = clean
         if self.val_seq is not None:
             r, t = self._sequence_pairs(self.val_seq, reverse=False)
-            r[:, 0] = 1
+            r[:, 0] = held_out.index(self.val_seq)
             val = PairDataset(stores, r, t, mean=self.mean, std=self.std)
         self._val = val.subset(torch.arange(0, len(val), self.val_stride))
         self._test_splits = self.named_test_splits("test", clean, CORRUPT_STREAM)

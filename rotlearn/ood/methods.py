@@ -58,6 +58,21 @@ class OODMethod:
         return quantile_threshold(fit_scores, q)
 
 
+def fit_set_batches(module, datamodule, with_params: bool = True):
+    """Yield ``(batch, params)`` over the OOD fitting set (``datamodule.ood_fit_dataloader()``): each batch's
+    tensors on the module's device, ``params`` the model's outputs (None unless ``with_params``), computed
+    in eval mode under ``torch.inference_mode``; the module's train / eval mode is restored afterwards."""
+    was_training = module.training
+    module.eval()
+    try:
+        with torch.inference_mode():
+            for batch in datamodule.ood_fit_dataloader():
+                batch = {k: v.to(module.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+                yield batch, (module(batch["input"]) if with_params else None)
+    finally:
+        module.train(was_training)
+
+
 class BeliefScore(OODMethod):
     """Base of methods that score the belief of a belief representation (rep=A, fisher)."""
 
@@ -110,15 +125,8 @@ class TwoSidedBand(OODMethod):
         raise NotImplementedError
 
     def prepare(self, module, datamodule, out_dir, trainer=None) -> None:
-        values = []
-        was_training = module.training
-        module.eval()
-        with torch.inference_mode():
-            for batch in datamodule.ood_fit_dataloader():
-                batch = {k: v.to(module.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-                params = module(batch["input"]) if self.needs_params else None
-                values.append(self.statistic(module, batch, params).double().cpu())
-        module.train(was_training)
+        values = [self.statistic(module, batch, params).double().cpu()
+                  for batch, params in fit_set_batches(module, datamodule, self.needs_params)]
         self.fit_statistic = torch.sort(torch.cat(values)).values
         if len(self.fit_statistic) < 2:
             raise ValueError(f"ood={self.name} needs at least 2 samples in the OOD fitting set")
@@ -637,15 +645,9 @@ class AnyRule(OODMethod):
         for member in self.members:
             member.prepare(module, datamodule, out_dir, trainer)
         scores: dict[str, list[torch.Tensor]] = {m.name: [] for m in self.members}
-        was_training = module.training
-        module.eval()
-        with torch.inference_mode():
-            for batch in datamodule.ood_fit_dataloader():
-                batch = {k: v.to(module.device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-                params = module(batch["input"])
-                for member in self.members:
-                    scores[member.name].append(member.score(module, batch, params).double().cpu())
-        module.train(was_training)
+        for batch, params in fit_set_batches(module, datamodule):
+            for member in self.members:
+                scores[member.name].append(member.score(module, batch, params).double().cpu())
         self.fit_scores = {name: torch.sort(torch.cat(v)).values for name, v in scores.items()}
         if any(len(v) < 2 for v in self.fit_scores.values()):
             raise ValueError("ood=any needs at least 2 samples in the OOD fitting set")

@@ -242,6 +242,17 @@ def check_kitti_demo(c):
     assert all(n < p for n, p in zip(narrow["channels"], PAPER_CNN["channels"])) and narrow["hidden"] < 512
 
 
+def check_belief_kitti_demo(c):
+    """kitti_demo's network, data and training with the belief recipe; validation on held-out sequence 10."""
+    demo = experiment("kitti_demo")
+    assert c["model"] == demo["model"] and c["optim"] == demo["optim"] and c["trainer"] == demo["trainer"]
+    assert {k: v for k, v in c["data"].items() if k not in ("val_seq", "corrupt_fraction")} == \
+        {k: v for k, v in demo["data"].items() if k not in ("val_seq", "corrupt_fraction")}
+    assert (c["data"]["val_seq"], c["data"]["test_seq"], c["data"]["corrupt_fraction"]) == ("10", "00", 0.5)
+    assert c["rep"]["name"] == "A" and c["ood"]["name"] == "dt" and c["calibrate"] == "temperature"
+    assert (c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == ("log", "nll", 30.0)
+
+
 def check_kitti_table1(c):
     assert c["choices"]["data"] == "kitti" and c["model"]["name"] == "cnn" and c["hydra"]["mode"] == "MULTIRUN"
     assert swept(c, "data.test_seq") == ['"00"', '"02"', '"05"'] and swept(c, "rep") == ["quat", "6D", "A"]

@@ -66,8 +66,11 @@ TRAIN_CONFIGS = [
     ("A (fast)", ["rep=A", "rep.solver=fast"]),
     ("A (fast), unfused PointNet", ["rep=A", "rep.solver=fast", "model.fused_pool=false"]),
     ("A, loss=nll", ["rep=A", "loss=nll"]),
+    ("fisher, loss=chordal", ["rep=fisher"]),
     ("fisher, loss=nll", ["rep=fisher", "loss=nll"]),
 ]
+#: Each likelihood-trained row's chordal-trained counterpart (same representation and layer): the "x chordal" column.
+NLL_BASELINES = {"A, loss=nll": "A (fast)", "fisher, loss=nll": "fisher, loss=chordal"}
 #: Points per synthetic training batch (100 rotations x 100 matches).
 SYNTHETIC_BATCH_POINTS = 100 * 100
 
@@ -353,8 +356,8 @@ def child_train(spec: str) -> dict:
 
 def step_breakdown(repeats: int, threads: int) -> dict:
     """Median ms of the parts of one synthetic training step, for A (fast) with and without the
-    fused PointNet pooling and for 6D, interleaved: data (a fifth of an epoch's draw), forward
-    (network), loss (representation + chordal loss), backward, optimiser step."""
+    fused PointNet pooling, A and fisher with ``loss=nll`` and for 6D, interleaved: data (a fifth of an
+    epoch's draw), forward (network), loss (representation + loss), backward, optimiser step."""
     from rotlearn.data.synthetic import make_wahba_problems
     from rotlearn.module import RotationModule
     from rotlearn.predictions import RotationPrediction
@@ -362,6 +365,7 @@ def step_breakdown(repeats: int, threads: int) -> dict:
     torch.set_num_threads(threads)
     gen = torch.Generator().manual_seed(0)
     configs = {"A (fast)": dict(rep="A"), "A (fast), unfused PointNet": dict(rep="A", model_kwargs={"fused_pool": False}),
+               "A, loss=nll": dict(rep="A", loss="nll"), "fisher, loss=nll": dict(rep="fisher", loss="nll"),
                "6D": dict(rep="6D")}
     mods = {}
     for name, kw in configs.items():
@@ -426,15 +430,22 @@ def train_section(args) -> tuple[list[str], dict]:
              f"progress bar, {args.threads} threads; each run a fresh process of {epochs} epochs, median over the "
              f"epochs after the first and over {repeats} interleaved repeat(s). epoch: the whole epoch "
              "(training, validation on 100 problems, checkpointing: `history.csv`); train loop: first batch start to "
-             "last batch end. The authors' code: 0.7-0.9 s per epoch on 2 cores.", "",
-             "| representation | epoch s | train loop s | / authors' 0.8 s | peak RSS MB |", "|:---|---:|---:|---:|---:|"]
+             "last batch end. The authors' code: 0.7-0.9 s per epoch on 2 cores. x chordal: a `loss=nll` row's epoch "
+             "against the same representation's chordal-trained epoch (A (fast); fisher, loss=chordal).", "",
+             "| representation | epoch s | train loop s | / authors' 0.8 s | x chordal | peak RSS MB |",
+             "|:---|---:|---:|---:|---:|---:|"]
     res = {"synthetic": {}, "shapenet": {}, "step_ms": steps}
     for label, runs in syn.items():
         ep = median([t for r in runs for t in rest(r["epoch_s"])])
         lp = median([t for r in runs for t in rest(r["loop_s"])])
         pk = max(r["peak_mb"] for r in runs)
         res["synthetic"][label] = {"epoch_s": ep, "loop_s": lp, "peak_mb": pk, "runs": runs}
-        lines.append(f"| {label} | {ep:.3f} | {lp:.3f} | {ep / 0.8:.2f} | {pk:.0f} |")
+        base = NLL_BASELINES.get(label)
+        ratio = ep / res["synthetic"][base]["epoch_s"] if base in res["synthetic"] else None
+        if ratio is not None:
+            res["synthetic"][label]["x_chordal"] = ratio
+        lines.append(f"| {label} | {ep:.3f} | {lp:.3f} | {ep / 0.8:.2f} | {'-' if ratio is None else f'{ratio:.2f}'} "
+                     f"| {pk:.0f} |")
     if shapenet:
         points = shapenet_batch_points()
         lines += ["", f"ShapeNet airplanes ({SHAPENET_ROOT.name}: 2,290 clouds, the first half of each cloud's points, "
@@ -452,7 +463,7 @@ def train_section(args) -> tuple[list[str], dict]:
                                       "per_point_vs_synthetic": ratio, "run": r}
             lines.append(f"| {label} | {per_batch * 200:.1f} | {per_batch * 1e3:.1f} | {ratio:.2f} | {r['peak_mb']:.0f} |")
     lines += ["", "One synthetic training step, without Lightning (ms, median): data = a fifth of one epoch's "
-              "draw; forward = the network; loss = the representation's layer + chordal loss.", "",
+              "draw; forward = the network; loss = the representation's layer + the loss (chordal unless named).", "",
               "| model | data | forward | loss | backward | optimiser | total |", "|:---|---:|---:|---:|---:|---:|---:|"]
     for name, d in steps.items():
         lines.append(f"| {name} | " + " | ".join(f"{d[p]:.1f}" for p in d) + f" | {sum(d.values()):.1f} |")

@@ -167,6 +167,22 @@ def test_special_procrustes_gives_rotations_and_matches_roma():
     assert torch.allclose(R, roma.special_procrustes(M), atol=1e-10)
 
 
+def test_procrustes_symmat_is_the_quadratic_form_and_twice_an_isometry_onto_traceless_matrices():
+    """q^T A(M) q = -tr(M^T R(q)) (R from the quaternion, the independent side); A(M) is traceless and
+    |A(M)|_F = 2 |M|_F, inner products doubled likewise: why rep=fisher is rep A without the trace and
+    with its outputs doubled (docs/results.md, the KITTI demo's belief study)."""
+    from rotlearn.so3.procrustes import procrustes_symmat
+
+    M, N = torch.randn(2, 50, 3, 3, generator=GEN(12), dtype=torch.float64)
+    q = torch.nn.functional.normalize(torch.randn(50, 4, generator=GEN(13), dtype=torch.float64), dim=-1)
+    A = procrustes_symmat(M)
+    quad = (q[:, None, :] @ A @ q[:, :, None]).squeeze((-1, -2))
+    assert torch.allclose(quad, -(M * so3.unitquat_to_rotmat(q)).sum((-1, -2)), atol=1e-12)
+    assert torch.allclose(A.diagonal(dim1=-2, dim2=-1).sum(-1), torch.zeros(50, dtype=torch.float64), atol=1e-12)
+    inner = (procrustes_symmat(M) * procrustes_symmat(N)).sum((-1, -2))
+    assert torch.allclose(inner, 4 * (M * N).sum((-1, -2)), atol=1e-12)
+
+
 def test_procrustes_qcqp_matches_svd_and_has_finite_gradient_at_rotations():
     from rotlearn.so3.procrustes import special_procrustes_qcqp
 

@@ -243,14 +243,16 @@ def check_kitti_demo(c):
 
 
 def check_belief_kitti_demo(c):
-    """kitti_demo's network, data and training with the belief recipe; validation on held-out sequence 10."""
+    """kitti_demo's network, data and training with the A setting chosen on validation; validation on held-out sequence 10."""
     demo = experiment("kitti_demo")
-    assert c["model"] == demo["model"] and c["optim"] == demo["optim"] and c["trainer"] == demo["trainer"]
+    assert c["model"] == demo["model"] and c["trainer"] == demo["trainer"]
+    assert {k: v for k, v in c["optim"].items() if k != "lr"} == {k: v for k, v in demo["optim"].items() if k != "lr"}
     assert {k: v for k, v in c["data"].items() if k not in ("val_seq", "corrupt_fraction")} == \
         {k: v for k, v in demo["data"].items() if k not in ("val_seq", "corrupt_fraction")}
     assert (c["data"]["val_seq"], c["data"]["test_seq"], c["data"]["corrupt_fraction"]) == ("10", "00", 0.5)
     assert c["rep"]["name"] == "A" and c["ood"]["name"] == "dt" and c["calibrate"] == "temperature"
-    assert (c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == ("log", "nll", 30.0)
+    assert (c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == ("linear", "nll", 0.0)
+    assert (c["optim"]["lr"], demo["optim"]["lr"]) == (2e-3, 1e-3)
 
 
 def check_kitti_table1(c):

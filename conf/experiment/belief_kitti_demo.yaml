@@ -11,7 +11,7 @@
 # The study's other rows (docs/results.md, "Beliefs"):
 #   A + chordal:        loss=chordal '~loss.chordal_weight' optim.lr=1e-3
 #   synthetic recipe:   rep.concentration=log loss.chordal_weight=30 optim.lr=1e-3
-#   fisher + nll:       rep=fisher optim.lr=1e-3
+#   fisher + nll:       rep=fisher        (its own choice on validation among 5e-4, 1e-3, 2e-3, 4e-3 is also 2e-3)
 #   6D, svd9:           rep=6D '~rep.concentration' loss=chordal '~loss.chordal_weight' optim.lr=1e-3 calibrate=none
 defaults:
   - kitti_demo

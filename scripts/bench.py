@@ -439,13 +439,12 @@ def train_section(args) -> tuple[list[str], dict]:
         ep = median([t for r in runs for t in rest(r["epoch_s"])])
         lp = median([t for r in runs for t in rest(r["loop_s"])])
         pk = max(r["peak_mb"] for r in runs)
-        res["synthetic"][label] = {"epoch_s": ep, "loop_s": lp, "peak_mb": pk, "runs": runs}
-        base = NLL_BASELINES.get(label)
-        ratio = ep / res["synthetic"][base]["epoch_s"] if base in res["synthetic"] else None
-        if ratio is not None:
-            res["synthetic"][label]["x_chordal"] = ratio
-        lines.append(f"| {label} | {ep:.3f} | {lp:.3f} | {ep / 0.8:.2f} | {'-' if ratio is None else f'{ratio:.2f}'} "
-                     f"| {pk:.0f} |")
+        row = res["synthetic"][label] = {"epoch_s": ep, "loop_s": lp, "peak_mb": pk, "runs": runs}
+        base = res["synthetic"].get(NLL_BASELINES.get(label))  # TRAIN_CONFIGS lists each baseline first
+        if base:
+            row["x_chordal"] = ep / base["epoch_s"]
+        x_chordal = f"{row['x_chordal']:.2f}" if base else "-"
+        lines.append(f"| {label} | {ep:.3f} | {lp:.3f} | {ep / 0.8:.2f} | {x_chordal} | {pk:.0f} |")
     if shapenet:
         points = shapenet_batch_points()
         lines += ["", f"ShapeNet airplanes ({SHAPENET_ROOT.name}: 2,290 clouds, the first half of each cloud's points, "

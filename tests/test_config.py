@@ -222,6 +222,11 @@ def experiment(name: str) -> dict:
     return cfg
 
 
+def without(values: dict, *keys: str) -> dict:
+    """``values`` less ``keys``: what two configs must share beyond the keys one of them sets."""
+    return {k: v for k, v in values.items() if k not in keys}
+
+
 def check_belief_synthetic(c):
     assert c["choices"]["data"] == "synthetic" and c["rep"]["name"] == "A" and c["ood"]["name"] == "all"
     assert swept(c, "seed") == ["0", "1", "2"] and c["hydra"]["mode"] == "MULTIRUN"
@@ -246,9 +251,8 @@ def check_belief_kitti_demo(c):
     """kitti_demo's network, data and training with the A setting chosen on validation; validation on held-out sequence 10."""
     demo = experiment("kitti_demo")
     assert c["model"] == demo["model"] and c["trainer"] == demo["trainer"]
-    assert {k: v for k, v in c["optim"].items() if k != "lr"} == {k: v for k, v in demo["optim"].items() if k != "lr"}
-    assert {k: v for k, v in c["data"].items() if k not in ("val_seq", "corrupt_fraction")} == \
-        {k: v for k, v in demo["data"].items() if k not in ("val_seq", "corrupt_fraction")}
+    assert without(c["optim"], "lr") == without(demo["optim"], "lr")
+    assert without(c["data"], "val_seq", "corrupt_fraction") == without(demo["data"], "val_seq", "corrupt_fraction")
     assert (c["data"]["val_seq"], c["data"]["test_seq"], c["data"]["corrupt_fraction"]) == ("10", "00", 0.5)
     assert c["rep"]["name"] == "A" and c["ood"]["name"] == "dt" and c["calibrate"] == "temperature"
     assert (c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == ("linear", "nll", 0.0)
@@ -267,8 +271,7 @@ def check_kitti_table1(c):
 def check_kitti_table1_demo(c):
     demo = experiment("kitti_demo")
     assert c["model"] == demo["model"] and c["trainer"]["max_epochs"] == demo["trainer"]["max_epochs"]
-    assert {k: v for k, v in c["data"].items() if k != "corrupt_fraction"} == \
-        {k: v for k, v in demo["data"].items() if k != "corrupt_fraction"}
+    assert without(c["data"], "corrupt_fraction") == without(demo["data"], "corrupt_fraction")
     assert c["data"]["test_seq"] == "00" and swept(c, "rep") == ["quat", "6D", "A"]
     assert c["ood"]["name"] == "all" and c["data"]["corrupt_fraction"] == 0.5
     assert c["ood"]["ae"]["epochs"] == 3 and c["ood"]["ae"]["share_dir"].startswith("${hydra:sweep.dir}")

@@ -179,7 +179,7 @@ def test_procrustes_symmat_is_the_quadratic_form_and_twice_an_isometry_onto_trac
     quad = (q[:, None, :] @ A @ q[:, :, None]).squeeze((-1, -2))
     assert torch.allclose(quad, -(M * so3.unitquat_to_rotmat(q)).sum((-1, -2)), atol=1e-12)
     assert torch.allclose(A.diagonal(dim1=-2, dim2=-1).sum(-1), torch.zeros(50, dtype=torch.float64), atol=1e-12)
-    inner = (procrustes_symmat(M) * procrustes_symmat(N)).sum((-1, -2))
+    inner = (A * procrustes_symmat(N)).sum((-1, -2))
     assert torch.allclose(inner, 4 * (M * N).sum((-1, -2)), atol=1e-12)
 
 

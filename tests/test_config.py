@@ -514,13 +514,19 @@ def test_registry_entry_rejects_an_option_it_does_not_take():
     assert REPRESENTATIONS.build("A", solver="eigh").solver == "eigh"
 
 
-@pytest.mark.parametrize("row", [
-    ["rep.concentration=linear", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-2"],
-    ["rep=fisher", "rep.concentration=linear", "loss.chordal_weight=0", "optim.lr=1e-2"],
-    ["rep=6D", "~rep.concentration", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-2", "calibrate=none"],
+@pytest.mark.parametrize("name, row", [
+    ("belief_synthetic", ["rep.concentration=linear", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-2"]),
+    ("belief_synthetic", ["rep=fisher", "rep.concentration=linear", "loss.chordal_weight=0", "optim.lr=1e-2"]),
+    ("belief_synthetic", ["rep=6D", "~rep.concentration", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-2",
+                          "calibrate=none"]),
+    ("belief_kitti_demo", ["loss=chordal", "~loss.chordal_weight", "optim.lr=1e-3"]),
+    ("belief_kitti_demo", ["rep.concentration=log", "loss.chordal_weight=30", "optim.lr=1e-3"]),
+    ("belief_kitti_demo", ["rep=fisher"]),
+    ("belief_kitti_demo", ["rep=6D", "~rep.concentration", "loss=chordal", "~loss.chordal_weight", "optim.lr=1e-3",
+                           "calibrate=none"]),
 ])
-def test_belief_study_rows_compose_as_the_experiment_header_says(row):
-    cfg = compose_config(["experiment=belief_synthetic", *row])
+def test_belief_study_rows_compose_as_the_experiment_header_says(name, row):
+    cfg = compose_config([f"experiment={name}", *row])
     assert cfg.rep.name == next((o.split("=")[1] for o in row if o.startswith("rep=")), "A")
     assert "chordal_weight" not in cfg.loss or cfg.loss.name == "nll"
 

@@ -20,12 +20,16 @@ Python; the configs set ``seed: ${seed}``, the run's seed.
 
 Compose configs only after importing this module: ``train.py``, ``eval.py``, :mod:`rotlearn.config_check`
 and :mod:`rotlearn.data` import it. This module imports only dataclasses, omegaconf and (to register) hydra.
+The options of the representations and losses are declared in :mod:`rotlearn.options` (no Hydra there).
 """
 import dataclasses
 from dataclasses import dataclass, field, fields
 from typing import Any, List, Mapping, Optional
 
 from omegaconf import MISSING
+
+from rotlearn.errors import UnknownOptionError
+from rotlearn.options import ARep, BinghamLossConfig, EulerRep, FisherRep, NLLLossConfig
 
 #: Channels of the autoencoder's encoder stages (the OOD baseline of Peretroukhin et al., RSS 2020, section VI-C).
 AUTOENCODER_WIDTHS = (32, 64, 128, 256)
@@ -359,7 +363,7 @@ def schema_defaults(schema: type) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------------------------------
-# Representations, losses and networks with options (``rep``, ``loss``, ``model`` groups)
+# Networks with options (``model`` group; the ``rep`` and ``loss`` options: rotlearn.options)
 # --------------------------------------------------------------------------------------------------
 
 #: The image-pair CNN's conv widths and hidden layer (the paper, section VI-C).
@@ -368,51 +372,6 @@ CNN_HIDDEN = 512
 #: The PointNet-like network's per-point and head widths (the paper, section VI-A).
 POINTNET_POINT_CHANNELS = (64, 128, 1024)
 POINTNET_HEAD_CHANNELS = (256, 128)
-
-
-@dataclass
-class ARep:
-    """The symmetric-matrix representation A: rotation = min-eigenvector of A(theta)."""
-
-    name: str = "A"
-    solver: str = "auto"            # auto | fast | eigh (rotlearn/so3/qcqp.py; conf/rep/A.yaml says when each runs)
-    gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
-    concentration: str = "linear"   # linear: the paper's 10 outputs are A's entries; log: 11 outputs, A's direction
-    #                                 (10, normalised) times exp(the 11th), a log-scale for the belief's concentration
-
-
-@dataclass
-class FisherRep:
-    """The matrix Fisher belief: F (3x3), p(R) ∝ exp(tr(F^T R)); rotation = special orthogonalisation of F."""
-
-    name: str = "fisher"
-    solver: str = "auto"            # auto | fast | eigh: the min-eigenvector layer of the mode, as for rep A
-    gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
-    concentration: str = "linear"   # linear: the 9 outputs are F; log: 10 outputs, F's direction times exp(the 10th)
-
-
-@dataclass
-class EulerRep:
-    """Three Euler angles (radians); lowercase axes extrinsic, uppercase intrinsic (scipy naming)."""
-
-    name: str = "euler"
-    convention: str = "ZYX"
-
-
-@dataclass
-class BinghamLossConfig:
-    """The NLL of the target under the Bingham belief of A, plus ``chordal_weight`` times the chordal loss."""
-
-    name: str = "bingham"
-    chordal_weight: float = 0.0     # >= 0
-
-
-@dataclass
-class NLLLossConfig:
-    """The NLL of the target under the belief of any belief rep, plus ``chordal_weight`` times the chordal loss."""
-
-    name: str = "nll"
-    chordal_weight: float = 0.0     # >= 0
 
 
 @dataclass
@@ -474,13 +433,13 @@ def option_names(schema: type) -> list[str]:
 def take_options(schema: type, options: Mapping[str, Any], kind: str) -> Any:
     """``schema(**options)``: the given options, the others at their defaults.
 
-    An option ``schema`` lacks is a ``TypeError`` naming it and the valid ones (``kind``, e.g.
+    An option ``schema`` lacks is an :class:`~rotlearn.errors.UnknownOptionError` (a ``TypeError``) naming it and the valid ones (``kind``, e.g.
     ``"data module 'kitti'"``, names the receiver), as :meth:`rotlearn.registry.Registry.build` does.
     """
     valid = option_names(schema)
     unknown = sorted(set(options) - set(valid))
     if unknown:
-        raise TypeError(f"{kind} has no option {', '.join(map(repr, unknown))}; its options: {', '.join(valid) or 'none'}")
+        raise UnknownOptionError(f"{kind} has no option {', '.join(map(repr, unknown))}; its options: {', '.join(valid) or 'none'}")
     return schema(**options)
 
 

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import torch
 
-from rotlearn.config_schema import BinghamLossConfig, NLLLossConfig
+from rotlearn.options import BinghamLossConfig, NLLLossConfig
 from rotlearn.predictions import RotationPrediction
 from rotlearn.registry import Registry
 from rotlearn.so3 import angular_distance, chordal_distance_sq, quat_distance, rotmat_to_unitquat

@@ -4,6 +4,8 @@ from __future__ import annotations
 import inspect
 from typing import Any, Callable, Generic, TypeVar
 
+from rotlearn.errors import UnknownNameError, UnknownOptionError
+
 T = TypeVar("T")
 
 
@@ -33,17 +35,18 @@ class Registry(Generic[T]):
         try:
             return self._entries[name]
         except KeyError:
-            raise KeyError(f"unknown {self.kind} {name!r}; valid names: {', '.join(self.names())}") from None
+            raise UnknownNameError(f"unknown {self.kind} {name!r}; valid names: {', '.join(self.names())}") from None
 
     def build(self, name: str, **kwargs: Any) -> T:
-        """Instantiate entry ``name`` with ``kwargs``; an option it does not take is a ``TypeError`` naming it."""
+        """Instantiate entry ``name`` with ``kwargs``; an option it does not take is an
+        :class:`~rotlearn.errors.UnknownOptionError` (a ``TypeError``) naming it."""
         factory = self.get(name)
         params = inspect.signature(factory).parameters.values()
         if not any(p.kind is p.VAR_KEYWORD for p in params):
             valid = [p.name for p in params if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)]
             unknown = sorted(set(kwargs) - set(valid))
             if unknown:
-                raise TypeError(f"{self.kind} {name!r} has no option {', '.join(map(repr, unknown))}; "
+                raise UnknownOptionError(f"{self.kind} {name!r} has no option {', '.join(map(repr, unknown))}; "
                                 f"its options: {', '.join(valid) or 'none'}")
         return factory(**kwargs)
 

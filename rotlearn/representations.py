@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import torch
 
-from rotlearn.config_schema import ARep, EulerRep, FisherRep
+from rotlearn.options import ARep, EulerRep, FisherRep
 from rotlearn.registry import Registry
 from rotlearn.so3 import (
     dispersion_coefficients,

@@ -1,0 +1,53 @@
+"""The options of the representations and losses that take any (``rep`` and ``loss`` config groups).
+
+Each option is declared here once, with its default: the constructors of :mod:`rotlearn.representations`
+and :mod:`rotlearn.losses` take their defaults from these dataclasses, and :mod:`rotlearn.config_schema`
+registers them in Hydra's ConfigStore with the other schemas. They live apart from that module so that
+the representations, the losses and :mod:`rotlearn.nn` import torch only, not Hydra or OmegaConf.
+"""
+from dataclasses import dataclass
+
+
+@dataclass
+class ARep:
+    """The symmetric-matrix representation A: rotation = min-eigenvector of A(theta)."""
+
+    name: str = "A"
+    solver: str = "auto"            # auto | fast | eigh (rotlearn/so3/qcqp.py; conf/rep/A.yaml says when each runs)
+    gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
+    concentration: str = "linear"   # linear: the paper's 10 outputs are A's entries; log: 11 outputs, A's direction
+    #                                 (10, normalised) times exp(the 11th), a log-scale for the belief's concentration
+
+
+@dataclass
+class FisherRep:
+    """The matrix Fisher belief: F (3x3), p(R) ∝ exp(tr(F^T R)); rotation = special orthogonalisation of F."""
+
+    name: str = "fisher"
+    solver: str = "auto"            # auto | fast | eigh: the min-eigenvector layer of the mode, as for rep A
+    gap_eps_rel: float = 1.0e-6     # eigengap guard of the backward pass: eps = gap_eps_rel * ||A||_F
+    concentration: str = "linear"   # linear: the 9 outputs are F; log: 10 outputs, F's direction times exp(the 10th)
+
+
+@dataclass
+class EulerRep:
+    """Three Euler angles (radians); lowercase axes extrinsic, uppercase intrinsic (scipy naming)."""
+
+    name: str = "euler"
+    convention: str = "ZYX"
+
+
+@dataclass
+class BinghamLossConfig:
+    """The NLL of the target under the Bingham belief of A, plus ``chordal_weight`` times the chordal loss."""
+
+    name: str = "bingham"
+    chordal_weight: float = 0.0     # >= 0
+
+
+@dataclass
+class NLLLossConfig:
+    """The NLL of the target under the belief of any belief rep, plus ``chordal_weight`` times the chordal loss."""
+
+    name: str = "nll"
+    chordal_weight: float = 0.0     # >= 0

@@ -51,10 +51,12 @@ from rotlearn.module import HDR_SAMPLES, RotationModule
 from rotlearn.ood import (
     OOD_METHODS,
     OODMethod,
-    aurc,
     build_ood_method,
+    oracle_risk_coverage,
+    reference_selective_metrics,
     rejection_metrics,
     risk_coverage,
+    selective_metrics,
 )
 
 log = logging.getLogger(__name__)
@@ -171,6 +173,19 @@ def calibrated_outputs(rep, res: dict[str, torch.Tensor], scale: float, seed: in
     return out
 
 
+#: The belief's own uncertainty scores, reported in every belief run under the names of the OOD methods
+#: that threshold them (higher = less trusted): its dispersion tr(Lambda) (``dt``) and entropy (``entropy``).
+BELIEF_SCORES = {"dt": "dispersion", "entropy": "entropy"}
+
+
+def uncertainty_scores(res: dict[str, torch.Tensor], methods: list[tuple[OODMethod, list[float]]]) -> dict[str, torch.Tensor]:
+    """Every uncertainty score of a split's per-sample outputs, by name: the belief's own quantities
+    (:data:`BELIEF_SCORES`, where ``res`` has them) and each OOD method's score."""
+    scores = {name: res[key] for name, key in BELIEF_SCORES.items() if key in res}
+    scores.update({m.name: res[f"score/{m.name}"] for m, _ in methods})
+    return scores
+
+
 def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[OODMethod, list[float]]],
                   thresholds: dict[str, list[float]], calibrated: dict[str, torch.Tensor] | None = None) -> dict[str, float]:
     """The metrics of one split from its per-sample outputs ``res`` (see the module docstring) and, with
@@ -182,14 +197,39 @@ def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[
         metrics.update(belief_metrics(calibrated, lambda stat: calibrated_key(split, stat)))
     corrupted = res["corrupted"]
     metrics[error_key(split, "corrupted_pct")] = 100.0 * float(corrupted.float().mean())
+    for name, scores in uncertainty_scores(res, methods).items():
+        metrics.update({ood_key(split, name, stat): value for stat, value in selective_metrics(scores, res["err_deg"]).items()})
+    for name, stats in reference_selective_metrics(res["err_deg"]).items():
+        metrics.update({ood_key(split, name, stat): value for stat, value in stats.items()})
     for method, qs in methods:
         scores = res[f"score/{method.name}"]
-        metrics[ood_key(split, method.name, "aurc")] = aurc(scores, res["err_deg"])
         for i, (q, thr) in enumerate(zip(qs, thresholds[method.name])):
             for key, value in rejection_metrics(scores, thr, res["err_deg"], corrupted).items():
                 if key != "threshold":
                     metrics[ood_key(split, method.name, key, None if i == 0 else q)] = value
     return metrics
+
+
+#: The most points per curve in risk_coverage.csv (a 40,000-sample split is drawn by 1,000 coverages).
+CURVE_POINTS = 1000
+
+
+def risk_coverage_rows(outputs: dict[str, dict[str, torch.Tensor]],
+                       methods: list[tuple[OODMethod, list[float]]]) -> list[tuple[str, str, float, float]]:
+    """The rows of ``risk_coverage.csv``: ``(score, split, coverage, err_mean_kept_deg)`` for every
+    uncertainty score of every split (:func:`uncertainty_scores`) and, where there is one, the oracle's;
+    at most :data:`CURVE_POINTS` evenly spaced coverages per curve (the last, coverage 1, always)."""
+    rows = []
+    for split, res in outputs.items():
+        scores = uncertainty_scores(res, methods)
+        curves = {name: risk_coverage(s, res["err_deg"]) for name, s in scores.items()}
+        if scores:
+            curves["oracle"] = oracle_risk_coverage(res["err_deg"])
+        n = len(res["err_deg"])
+        keep = torch.linspace(0, n - 1, min(n, CURVE_POINTS)).round().long()
+        rows += [(name, split, float(c), float(e)) for name, (cov, err) in curves.items()
+                 for c, e in zip(cov[keep], err[keep])]
+    return rows
 
 
 def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
@@ -245,8 +285,7 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
         for stat in ("loss", *ERROR_STATS):
             metrics[error_key(TEST_SPLIT, stat)] = metrics[error_key(primary, stat)]
     write_test_errors(out_dir / TEST_ERRORS_FILE, test_error_rows(outputs, corruption_kinds(datamodule)))
-    curves = [(m.name, split, float(c), float(e)) for m, _ in methods for split, res in outputs.items()
-              for c, e in zip(*risk_coverage(res[f"score/{m.name}"], res["err_deg"]))]
+    curves = risk_coverage_rows(outputs, methods)
     if curves:
         with (out_dir / RISK_COVERAGE_FILE).open("w", newline="") as f:
             writer = csv.writer(f)

@@ -218,6 +218,40 @@ def shift_table(runs: list[dict[str, Any]], split: str | None = None) -> tuple[s
     return "\n".join(matrix) + "\n\n" + "\n".join(lines), rows
 
 
+#: The columns of :func:`selective_table`'s rows (selective.csv).
+SELECTIVE_COLUMNS = ["run", "split", "score", "aurc_deg", "eaurc_deg", "spearman", "auroc"]
+#: The references every split of :func:`selective_table` lists beside the scores.
+SELECTIVE_REFERENCES = ("oracle", "random")
+
+
+def run_label(run: dict[str, Any], keys: list[str]) -> str:
+    """A run's label in a table: ``key=value`` of the config keys that differ between the runs, else its folder."""
+    flat = _flatten(_with_defaults(run["_cfg"]))
+    return ", ".join(f"{k}={json.loads(flat.get(k, 'null'))}" for k in keys) or str(run["_dir"].name)
+
+
+def selective_table(runs: list[dict[str, Any]]) -> tuple[str, list[list[Any]]]:
+    """Selective prediction: per run, split and uncertainty score (every ``<split>/<score>/eaurc`` a run
+    reports: the belief's own scores and the OOD methods'), the AURC and E-AURC (deg), Spearman's rank
+    correlation with the error and, on splits with corrupted samples, the AUROC; each split's oracle
+    (E-AURC 0) and random score (AURC = the mean error) beside the scores."""
+    keys = differing_config_keys(runs)
+    by_seed = len({run.get("seed") for run in runs}) > 1
+    lines = ["| run | split | score | AURC (deg) | E-AURC (deg) | Spearman | AUROC |", "|---|---|---|---:|---:|---:|---:|"]
+    rows = []
+    for run in runs:
+        label = run_label(run, keys) + (f" (seed {run.get('seed')})" if by_seed else "")
+        found = [k for k in map(parse_key, run) if k is not None and k.method and k.metric == "eaurc" and k.q is None]
+        for split in dict.fromkeys(k.split for k in found):
+            scores = sorted({k.method for k in found if k.split == split} - set(SELECTIVE_REFERENCES))
+            for score in (*scores, *SELECTIVE_REFERENCES):
+                values = [run.get(f"{split}/{score}/{m}") for m in ("aurc", "eaurc", "spearman", "auroc")]
+                name = f"_{score}_" if score in SELECTIVE_REFERENCES else score
+                lines.append(f"| {label} | {split} | {name} | " + " | ".join(_fmt(v, 3) for v in values) + " |")
+                rows.append([label, split, score, *values])
+    return "\n".join(lines), rows
+
+
 def belief_summary(runs: list[dict[str, Any]]) -> str:
     """The belief table averaged over seeds: one row per setting (the config keys that differ between
     the runs, seeds aside) and calibration, each cell ``mean (sd)`` over the setting's runs."""

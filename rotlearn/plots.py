@@ -121,12 +121,18 @@ def plot_fig5b(runs: list[dict[str, Any]], path: Path, key: str = "val/err_mean_
 
 
 def plot_risk_coverage(curves: list[tuple[str, str, float, float]], path: Path) -> None:
-    """Mean error of the kept samples against the kept fraction, every (method, split) on one axis."""
+    """Mean error of the kept samples against the kept fraction, every (score, split) on one axis; the
+    oracle's curves (score ``oracle``: the smallest errors first) dashed in their split's colour."""
     fig, ax = plt.subplots(figsize=(6, 4))
-    keys = sorted({(m, s) for m, s, _, _ in curves})
+    keys = sorted({(m, s) for m, s, _, _ in curves}, key=lambda k: (k[1], k[0] == "oracle", k[0]))
+    split_colour: dict[str, Any] = {}
     for method, split in keys:
         pts = np.array([(c, e) for m, s, c, e in curves if (m, s) == (method, split)])
-        ax.plot(pts[:, 0], pts[:, 1], label=f"{method} / {split}")
+        if method == "oracle":
+            ax.plot(pts[:, 0], pts[:, 1], "--", color=split_colour.get(split, "k"), label=f"oracle / {split}")
+        else:
+            line, = ax.plot(pts[:, 0], pts[:, 1], label=f"{method} / {split}")
+            split_colour.setdefault(split, line.get_color())
     ax.set_xlabel("kept fraction (coverage)")
     ax.set_ylabel("mean error of kept samples (deg)")
     ax.set_yscale("log")

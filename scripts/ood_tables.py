@@ -9,8 +9,9 @@
     python eval.py -m ckpt_path=<run>/checkpoints/last.ckpt ood=all data.corrupt_fraction=0.5 \
         data.corruption=noise,outliers,dropout,partial data.severity=1,3,5
     python scripts/ood_tables.py outputs/eval/multiruns/<time> --shift     # AUROC / AURC per method x shift
+    python scripts/ood_tables.py <sweep or run dir> --selective   # AURC / E-AURC / Spearman per score, oracle, random
 
-Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, belief.md/.csv, shift.md/.csv and the AUROC heatmap shift.png) into the directory
+Writes table1.md/.csv and fig7.png (or splits.md/.csv and fig8.png, belief.md/.csv, selective.md/.csv, shift.md/.csv and the AUROC heatmap shift.png) into the directory
 (or --out).
 """
 import argparse
@@ -22,9 +23,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from rotlearn.paper_tables import (  # noqa: E402
     BELIEF_COLUMNS,
     BELIEF_LABELS,
+    SELECTIVE_COLUMNS,
     belief_summary,
     belief_table,
     reported_splits,
+    selective_table,
     split_table,
     table1,
 )
@@ -44,6 +47,9 @@ def main() -> int:
     parser.add_argument("--shift", action="store_true",
                         help="AUROC / AURC / clean kept %% per OOD method x data.corruption x data.severity (an eval.py "
                              "sweep over corruptions)")
+    parser.add_argument("--selective", action="store_true",
+                        help="per run, split and uncertainty score: AURC, E-AURC, Spearman(score, error), AUROC, with "
+                             "the oracle and a random score beside")
     parser.add_argument("--split", default=None,
                         help="--shift: the corrupted test split (default: the only one, e.g. test_corrupted)")
     parser.add_argument("--seqs", default="00,02,05", help="Table I: the test sequences, comma-separated")
@@ -62,7 +68,16 @@ def main() -> int:
             print(f"Error: {err}", file=sys.stderr)
             return 1
         return 0
-    if args.belief:
+    if args.selective:
+        text, rows = selective_table(runs)
+        if not rows:
+            print(f"no run under {args.root} reports selective metrics (<split>/<score>/eaurc)", file=sys.stderr)
+            return 1
+        text += ("\n\nHigher score = less trusted. AURC: mean error of the kept samples averaged over coverages; "
+                 "E-AURC: its excess over the oracle's (0 = errors ranked perfectly); _random_: a score independent "
+                 "of the error (Spearman 0).")
+        header, name = SELECTIVE_COLUMNS, "selective"
+    elif args.belief:
         text, rows = belief_table(runs)
         text = f"Mean (sd) over seeds:\n\n{belief_summary(runs)}\n\nPer run:\n\n{text}"
         header = [*BELIEF_LABELS, *[key.format(belief="belief") for _, key in BELIEF_COLUMNS]]

@@ -180,3 +180,67 @@ def test_aurc_on_a_hand_computed_example():
     assert aurc(torch.tensor([0.3, 0.1, 0.2]), err) == pytest.approx((1 + 1.5 + 3) / 3)
     # the reverse order is the worst: 6, 4, 3
     assert aurc(torch.tensor([0.1, 0.3, 0.2]), err) == pytest.approx((6 + 4 + 3) / 3)
+
+
+def test_selective_metrics_of_a_perfect_and_a_reversed_score():
+    """E-AURC is 0 for the error itself and the largest over all orders for the reversed one (brute force
+    over the 120 orders of five samples); Spearman is 1 and -1."""
+    import itertools
+
+    from rotlearn.ood import aurc, eaurc, selective_metrics
+
+    err = torch.tensor([4.0, 0.5, 9.0, 2.0, 1.0])
+    perfect = selective_metrics(err.clone(), err)
+    assert perfect["eaurc"] == pytest.approx(0.0, abs=1e-12) and perfect["spearman"] == pytest.approx(1.0)
+    reversed_ = selective_metrics(-err, err)
+    assert reversed_["spearman"] == pytest.approx(-1.0)
+    worst = max(aurc(torch.tensor(p, dtype=torch.float64), err) for p in itertools.permutations(range(5)))
+    assert reversed_["aurc"] == pytest.approx(worst)
+    # by hand: the oracle keeps .5, 1, 2, 4, 9: running means .5, .75, 7/6, 1.875, 3.3
+    oracle = (0.5 + 0.75 + 3.5 / 3 + 7.5 / 4 + 16.5 / 5) / 5
+    assert eaurc(-err, err) == pytest.approx(worst - oracle)
+
+
+def test_ties_are_averaged_and_a_constant_score_is_random():
+    """A constant score gives the mean error at every coverage (AURC = the random score's, Spearman 0); a
+    tie inside a score counts as the mean of the tied samples' orders."""
+    import itertools
+
+    from rotlearn.ood import aurc, reference_selective_metrics, risk_coverage, selective_metrics
+
+    err = torch.tensor([3.0, 1.0, 8.0, 2.0])
+    flat = selective_metrics(torch.zeros(4), err)
+    random_ref = reference_selective_metrics(err)["random"]
+    assert flat["aurc"] == pytest.approx(3.5) == random_ref["aurc"]
+    assert flat["spearman"] == 0.0 and flat["eaurc"] == pytest.approx(random_ref["eaurc"])
+    # the random reference is the mean AURC over every order of the samples
+    orders = [aurc(torch.tensor(p, dtype=torch.float64), err) for p in itertools.permutations(range(4))]
+    assert random_ref["aurc"] == pytest.approx(sum(orders) / len(orders))
+    # scores tie the first two samples (errors 3 and 1): the first coverage holds their mean, 2
+    cov, mean_err = risk_coverage(torch.tensor([0.0, 0.0, 5.0, 1.0]), err)
+    assert mean_err.tolist() == pytest.approx([2.0, 2.0, 2.0, 3.5])
+    assert cov.tolist() == pytest.approx([0.25, 0.5, 0.75, 1.0])
+
+
+def test_spearman_against_scipy_with_ties():
+    from scipy.stats import spearmanr
+
+    from rotlearn.ood import spearman
+
+    g = torch.Generator().manual_seed(0)
+    scores = torch.randint(0, 6, (200,), generator=g).double()  # many ties
+    err = scores + torch.rand(200, generator=g, dtype=torch.float64) * 4
+    assert spearman(scores, err) == pytest.approx(spearmanr(scores.numpy(), err.numpy()).statistic, abs=1e-12)
+    assert spearman(torch.tensor([1.0]), torch.tensor([2.0])) != spearman(torch.tensor([1.0]), torch.tensor([2.0]))  # NaN
+
+
+def test_oracle_curve_is_the_lowest():
+    from rotlearn.ood import oracle_risk_coverage, risk_coverage
+
+    g = torch.Generator().manual_seed(1)
+    err = torch.rand(50, generator=g, dtype=torch.float64) * 10
+    _, oracle = oracle_risk_coverage(err)
+    assert oracle.tolist() == pytest.approx((torch.cumsum(torch.sort(err).values, 0) / torch.arange(1, 51)).tolist())
+    for _ in range(5):
+        _, other = risk_coverage(torch.rand(50, generator=g), err)
+        assert bool((oracle <= other + 1e-12).all())

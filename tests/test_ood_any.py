@@ -137,7 +137,7 @@ def test_any_through_the_evaluation_path(tmp_path):
         assert 0.5 <= metrics[f"test_corrupted/{name}/auroc"] < 1.0  # 0.5 + 0.5 x chance on the other type
     assert math.isnan(metrics["test/any/auroc"])  # one class
     with (tmp_path / "risk_coverage.csv").open() as f:
-        assert {row["method"] for row in csv.DictReader(f)} == {"fake_a", "fake_b", "any"}
+        assert {row["method"] for row in csv.DictReader(f)} == {"fake_a", "fake_b", "any", "oracle", "dt", "entropy"}  # A: its own scores too
 
 
 def test_any_of_real_members_matches_them_alone(tmp_path):

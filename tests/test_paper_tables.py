@@ -167,3 +167,27 @@ def test_learning_curves_group_by_any_config_keys(tmp_path):
     assert batch.shape == (3, 3)  # the epochs both runs have
     assert batch[1].tolist() == [4.0, 2.0, 1.1]  # medians of (3, 5), (1.5, 2.5), (1.0, 1.2)
     assert list(learning_curve_bands(runs, "val/err_mean_deg")) == ["A (3 trials)"]  # the default: per rep
+
+
+def test_selective_table_lists_scores_then_oracle_and_random(tmp_path):
+    sweep = tmp_path / "sel"
+    for seed, rho in ((0, 0.25), (1, 0.5)):
+        m = {"rep": "A", "data": "kitti", "seed": seed, "test/err_mean_deg": 2.0,
+             "test/dt/aurc": 1.5, "test/dt/eaurc": 0.5, "test/dt/spearman": rho,
+             "test/entropy/aurc": 1.6, "test/entropy/eaurc": 0.6, "test/entropy/spearman": rho - 0.1,
+             "test/oracle/aurc": 1.0, "test/oracle/eaurc": 0.0, "test/oracle/spearman": 1.0,
+             "test/random/aurc": 2.0, "test/random/eaurc": 1.0, "test/random/spearman": 0.0,
+             "test_corrupted/dt/eaurc": 0.2, "test_corrupted/dt/auroc": 0.9, "test/dt@q0.9/eaurc": 9.0}
+        write_run(sweep / str(seed), {"rep": {"name": "A"}, "seed": seed, "data": {"name": "kitti"}}, m)
+    proc = subprocess.run([sys.executable, "scripts/ood_tables.py", str(sweep), "--selective"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    text = (sweep / "selective.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| 0 (seed 0) | test |")]
+    assert rows == ["| 0 (seed 0) | test | dt | 1.500 | 0.500 | 0.250 | - |",
+                    "| 0 (seed 0) | test | entropy | 1.600 | 0.600 | 0.150 | - |",
+                    "| 0 (seed 0) | test | _oracle_ | 1.000 | 0.000 | 1.000 | - |",
+                    "| 0 (seed 0) | test | _random_ | 2.000 | 1.000 | 0.000 | - |"]
+    assert "| 1 (seed 1) | test_corrupted | dt | - | 0.200 | - | 0.900 |" in text
+    assert "9.000" not in text  # a second quantile's keys are not a score of their own
+    assert (sweep / "selective.csv").read_text().startswith("run,split,score,aurc_deg,eaurc_deg,spearman,auroc")

@@ -181,7 +181,15 @@ def test_eval_reports_belief_metrics_and_entropy_ood(belief_run, tmp_path):
     assert m["test_corrupted/log_likelihood"] < m["test/log_likelihood"]
     assert (out / "reliability.png").stat().st_size > 0
     methods = {line.split(",")[0] for line in (out / "risk_coverage.csv").read_text().splitlines()[1:]}
-    assert {"dt", "entropy"} <= methods
+    assert {"dt", "entropy", "oracle"} <= methods
+    for split in ("test", "test_corrupted"):  # selective prediction against the split's references
+        assert m[f"{split}/random/aurc"] == pytest.approx(m[f"{split}/err_mean_deg"], rel=1e-6)
+        assert m[f"{split}/oracle/eaurc"] == 0.0 and m[f"{split}/oracle/spearman"] == pytest.approx(1.0)
+        for method in ("dt", "entropy"):
+            assert m[f"{split}/{method}/eaurc"] == pytest.approx(m[f"{split}/{method}/aurc"] - m[f"{split}/oracle/aurc"])
+    # corrupted problems: broader beliefs and larger errors, so the belief's scores beat a random one
+    assert m["test_corrupted/dt/spearman"] > 0.3
+    assert m["test_corrupted/dt/eaurc"] < 0.5 * m["test_corrupted/random/eaurc"]
 
     # The same test set as the training run's: its per-sample errors, and its test loss (the mean NLL:
     # loss=bingham with chordal_weight 0) computed in the training loop.

@@ -2,7 +2,19 @@
 baseline (AE), the epistemic baselines (deep ensemble, MC dropout), the combination rule (``any``: reject
 when any member rejects), and their metrics."""
 from rotlearn.ood.methods import OOD_METHODS, OODMethod, build_ood_method
-from rotlearn.ood.metrics import aurc, auroc, quantile_threshold, rejection_metrics, risk_coverage
+from rotlearn.ood.metrics import (
+    aurc,
+    auroc,
+    eaurc,
+    oracle_risk_coverage,
+    quantile_threshold,
+    reference_selective_metrics,
+    rejection_metrics,
+    risk_coverage,
+    selective_metrics,
+    spearman,
+)
 
-__all__ = ["OOD_METHODS", "OODMethod", "build_ood_method", "aurc", "auroc", "quantile_threshold", "rejection_metrics",
-           "risk_coverage"]
+__all__ = ["OOD_METHODS", "OODMethod", "build_ood_method", "aurc", "auroc", "eaurc", "oracle_risk_coverage",
+           "quantile_threshold", "reference_selective_metrics", "rejection_metrics", "risk_coverage",
+           "selective_metrics", "spearman"]

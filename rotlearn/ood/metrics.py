@@ -58,21 +58,79 @@ def auroc(scores: torch.Tensor, positive: torch.Tensor) -> float:
     return float(u / (len(pos) * len(neg)))
 
 
+def _tie_group_means(sorted_keys: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
+    """``values`` (N,) with each run of equal ``sorted_keys`` (N,, ascending) replaced by the run's mean."""
+    _, inverse, counts = torch.unique_consecutive(sorted_keys, return_inverse=True, return_counts=True)
+    sums = torch.zeros(len(counts), dtype=values.dtype).index_add_(0, inverse, values)
+    return (sums / counts.to(values.dtype))[inverse]
+
+
 def risk_coverage(scores: torch.Tensor, err_deg: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean error of the kept samples against the kept fraction, keeping the lowest scores first.
 
     Returns ``(coverage, mean_err)``, each (N,): coverage ``k / N`` and the mean error of the ``k``
-    most trusted samples, ``k = 1..N``.
+    most trusted samples, ``k = 1..N``. Samples with tied scores cannot be told apart: within a tie
+    the curve is its expectation over the orders of the tied samples (their errors replaced by their
+    mean), so a constant score gives the flat curve of a random order.
     """
-    order = torch.argsort(scores, stable=True)
-    e = err_deg[order].double()
+    sorted_scores, order = torch.sort(scores.double(), stable=True)
+    e = _tie_group_means(sorted_scores, err_deg[order].double())
     k = torch.arange(1, len(e) + 1, dtype=torch.float64)
     return k / len(e), torch.cumsum(e, 0) / k
 
 
+def oracle_risk_coverage(err_deg: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The risk-coverage curve of the oracle, which keeps the smallest errors first (the lowest curve)."""
+    return risk_coverage(err_deg, err_deg)
+
+
 def aurc(scores: torch.Tensor, err_deg: torch.Tensor) -> float:
     """Area under the risk-coverage curve (degrees): the mean, over coverages ``k / N``, of the mean error
-    of the ``k`` most trusted samples. Lower is better; ordering by the error itself gives the minimum."""
+    of the ``k`` most trusted samples. Lower is better; ordering by the error itself gives the minimum,
+    a random (or constant) score the mean error."""
     if len(scores) == 0:
         return float("nan")
     return float(risk_coverage(scores, err_deg)[1].mean())
+
+
+def eaurc(scores: torch.Tensor, err_deg: torch.Tensor) -> float:
+    """Excess AURC (degrees): :func:`aurc` minus the oracle's. 0 for a score that ranks the errors
+    perfectly; the largest for one that ranks them in reverse; a random score's is the mean error
+    minus the oracle's AURC."""
+    if len(scores) == 0:
+        return float("nan")
+    return aurc(scores, err_deg) - aurc(err_deg, err_deg)
+
+
+def average_ranks(x: torch.Tensor) -> torch.Tensor:
+    """(N,) ranks 1..N of ``x`` (float64), tied values sharing their mean rank."""
+    sorted_x, order = torch.sort(x.double(), stable=True)
+    ranks = torch.empty(len(x), dtype=torch.float64)
+    ranks[order] = _tie_group_means(sorted_x, torch.arange(1, len(x) + 1, dtype=torch.float64))
+    return ranks
+
+
+def spearman(scores: torch.Tensor, err_deg: torch.Tensor) -> float:
+    """Spearman's rank correlation of ``scores`` and errors (ties at their mean rank), in [-1, 1]: 1 when
+    the score orders the samples as their errors do. 0 when either is constant (no ranking at all);
+    NaN for fewer than two samples."""
+    if len(scores) < 2:
+        return float("nan")
+    a, b = average_ranks(scores), average_ranks(err_deg)
+    a, b = a - a.mean(), b - b.mean()
+    denom = float(torch.sqrt((a * a).sum() * (b * b).sum()))
+    return float((a * b).sum()) / denom if denom > 0 else 0.0
+
+
+def selective_metrics(scores: torch.Tensor, err_deg: torch.Tensor) -> dict[str, float]:
+    """How well ``scores`` (higher = less trusted) rank the errors: ``aurc``, ``eaurc`` (degrees) and
+    ``spearman`` (:func:`aurc`, :func:`eaurc`, :func:`spearman`)."""
+    return {"aurc": aurc(scores, err_deg), "eaurc": eaurc(scores, err_deg), "spearman": spearman(scores, err_deg)}
+
+
+def reference_selective_metrics(err_deg: torch.Tensor) -> dict[str, dict[str, float]]:
+    """The selective metrics of the two references of a split: ``oracle`` (the error itself: E-AURC 0,
+    Spearman 1) and ``random`` (a score independent of the error: AURC the mean error, Spearman 0)."""
+    random_aurc = float(err_deg.double().mean()) if len(err_deg) else float("nan")
+    return {"oracle": selective_metrics(err_deg, err_deg),
+            "random": {"aurc": random_aurc, "eaurc": random_aurc - aurc(err_deg, err_deg), "spearman": 0.0}}

@@ -209,6 +209,13 @@ class McDropoutOptions:
 
 
 @dataclass
+class SwapOptions:
+    """Test-time augmentation: the angle (deg) between the pair's rotation and the inverse of the swapped pair's."""
+
+    q: Any = 0.75                     # as dt's
+
+
+@dataclass
 class AnyOptions:
     """The combination rule: reject a sample when any of `methods` rejects it at its own threshold."""
 
@@ -258,6 +265,11 @@ class McDropoutConfig(McDropoutOptions, _Named):
 
 
 @dataclass
+class SwapConfig(SwapOptions, _Named):
+    name: str = "swap"
+
+
+@dataclass
 class AnyConfig(AnyOptions, _Named):
     """``ood=any``: ``ood.methods`` combined; ``ood.<method>`` holds each member's options (its ``q`` unused)."""
 
@@ -269,6 +281,7 @@ class AnyConfig(AnyOptions, _Named):
     sharpness: SharpnessOptions = field(default_factory=SharpnessOptions)
     ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)
     mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)
+    swap: SwapOptions = field(default_factory=SwapOptions)
 
 
 @dataclass
@@ -284,6 +297,7 @@ class AllConfig:
     sharpness: SharpnessOptions = field(default_factory=SharpnessOptions)  # image data only
     ensemble: EnsembleOptions = field(default_factory=EnsembleOptions)  # skipped without members
     mcdropout: McDropoutOptions = field(default_factory=McDropoutOptions)  # skipped without model.dropout > 0
+    swap: SwapOptions = field(default_factory=SwapOptions)  # image pairs only
     any: AnyOptions = field(default_factory=AnyOptions)  # skipped without methods; members use the nodes above
 
 
@@ -401,7 +415,7 @@ class PointNetConfig:
 SCHEMAS: dict[str, dict[str, type]] = {
     "data": {"synthetic": SyntheticConfig, "shapenet": ShapeNetConfig, "kitti": KittiConfig, "mav": MavConfig},
     "ood": {"dt": DtConfig, "entropy": EntropyConfig, "ae": AeConfig, "dt_band": DtBandConfig,
-            "sharpness": SharpnessConfig, "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "any": AnyConfig, "all": AllConfig},
+            "sharpness": SharpnessConfig, "ensemble": EnsembleConfig, "mcdropout": McDropoutConfig, "swap": SwapConfig, "any": AnyConfig, "all": AllConfig},
     "scheduler": SCHEDULER_SCHEMAS,
     "rep": {"A": ARep, "fisher": FisherRep, "euler": EulerRep},
     "loss": {"bingham": BinghamLossConfig, "nll": NLLLossConfig},

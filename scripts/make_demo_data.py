@@ -29,12 +29,42 @@ replaces, so every other sequence, and the held-out sequences' orientations, are
 of the run without the option (same seed). Each layout with held-out sequences gets a ``scenes.json``
 naming the photographs (file name, sha256, tiles) of every sequence's mosaic.
 
+Panoramas (``--panorama FILE[,FILE...]``): every sequence is instead a pinhole camera, still only
+rotating, inside an equirectangular panorama (longitude -180..180 degrees across, latitude 90..-90
+down; :func:`render_panorama`), sequence number ``s`` of a layout viewing the ``s``-th entry (cycling). A
+plain photograph (not about 2:1) is wrapped (:func:`wrap_photograph`): tiled around the 360 degrees,
+every other copy mirrored, over ``--panorama-vfov`` (64) degrees of latitude, with a textureless sky
+and ground above and below; ``mosaic`` is the sequence's mosaic (the tile order drawn as above)
+wrapped so. ``--test-panorama FILE``: the held-out sequences (``--test-seqs``, ``--mav-test-seqs``)
+view FILE. A panorama takes no random draws, so every other sequence is byte for byte that of the
+run with any other or no ``--test-panorama``; FILE may not be a ``--panorama`` file (or, with
+``mosaic``, a photograph), the same bytes or pixels. Each layout gets a ``scenes.json`` naming each
+sequence's panorama (file name and sha256, or its mosaic's photographs).
+
+Trajectories (``--trajectory``, ``--mav-trajectory`` for EuRoC): ``random`` is the walk above;
+``car`` (:func:`car_orientations`) and ``drone`` (:func:`drone_orientations`) are smooth, their yaw
+free with a panorama and within +-30 degrees on the planar mosaic. Consecutive relative rotations
+measured (seed 0, 8 x 1,600 and 3 x 600 frames): car mean 0.28-0.76 degrees a sequence (the number
+of turns varies), 0.02 / 0.5-0.8 / 0.01 degrees about the camera's x / y / z, the largest 3-6
+degrees; drone mean 1.56-1.58 degrees, 0.7 / 0.9 / 0.75 about x / y / z, the largest 3.5-4.2; the
+random walk mean 1.72-1.78 (KITTI, 0.45 / 1.55 / 0.24) and 5.6-6.2 (EuRoC, mostly yaw). The script
+prints these per sequence.
+
+Camera effects, for every renderer (:func:`camera_effects`): ``--motion-blur S`` blurs each frame
+along the optical flow of its centre since the previous frame (a line S times its length),
+``--exposure-drift X`` multiplies each sequence's frames by a smooth gain exp(g), std(g) = X over the
+sequence. Their randomness comes from streams of their own, so the orientations and mosaics are
+those of the run without them. Not modelled: translation (no parallax), lens distortion, rolling
+shutter.
+
 Usage::
 
     python scripts/make_demo_data.py --out demo_data          # demo_data/kitti and demo_data/euroc
     python train.py data=kitti data.root=demo_data/kitti data.image_size=64
     python train.py data=mav data.root=demo_data/euroc data.image_size=64
     python scripts/make_demo_data.py --out demo_scenes --test-images DIR   # test sequence 00 shows DIR only
+    python scripts/make_demo_data.py --out demo_pano --panorama mosaic --trajectory car --mav-trajectory drone \
+        --test-panorama FILE                                  # rotating in wrapped mosaics; 00 views FILE
 
 KITTI: sequences 00, 02, 05, 06, 07, 08, 09, 10 (the paper's), ``image_2`` colour and ``image_0``
 grey, ``times.txt`` and ``poses/NN.txt`` (3x4 camera-to-world, translation 0).
@@ -52,6 +82,7 @@ import json
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TypeVar
 
 import cv2
 import numpy as np
@@ -63,9 +94,13 @@ SAMPLE_IMAGES = ("astronaut.png", "coffee.png", "chelsea.png", "rocket.jpg", "ih
 # certain where they are in view, so a sequence's dispersion depended on where they lay in its mosaic.
 FINE_TEXTURES = ("hubble_deep_field.jpg", "grass.png", "gravel.png", "brick.png")
 KITTI_EXPOSURE = (110.0, 55.0)  # grey mean and std of every KITTI mosaic tile (--exposure)
+TRAJECTORIES = ("random", "car", "drone")  # --trajectory
+PLANAR_YAW_BOUND = 30.0  # degrees: the car and drone yaw on the planar mosaic (the homography needs bounds)
+PHOTO_VFOV_DEG = 64.0  # latitude span of a plain photograph wrapped as a panorama (--panorama-vfov)
 KITTI_SEQUENCES = ("00", "02", "05", "06", "07", "08", "09", "10")
 EUROC_SEQUENCES = ("outdoor_01", "indoor_01", "transition_01")
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp", ".tif", ".tiff")
+Source = TypeVar("Source")  # what a sequence views: an image, a file, or None for its mosaic
 # A cam0 extrinsic like EuRoC's: camera axes about 90 degrees from the body's about z, small offsets.
 T_BS = np.array([[0.0148655429818, -0.999880929698, 0.00414029679422, -0.0216401454975],
                  [0.999557249008, 0.0149672133247, 0.025715529948, -0.064676986768],
@@ -108,37 +143,64 @@ def file_sha256(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+def pixels_sha256(img: np.ndarray) -> str:
+    return hashlib.sha256(repr(img.shape).encode() + img.tobytes()).hexdigest()
+
+
+def find_copy(path: Path, img: np.ndarray, files: list[Path], images: list[np.ndarray]) -> tuple[Path, str] | None:
+    """The first of ``files`` (decoded: ``images``) with the file content of ``path`` or the pixels ``img``, and
+    which of the two ("file content" or "pixels"); None if there is none."""
+    digest, pixels = file_sha256(path), pixels_sha256(img)
+    for q in files:
+        if file_sha256(q) == digest:
+            return q, "file content"
+    for q, im in zip(files, images):
+        if pixels_sha256(im) == pixels:
+            return q, "pixels"
+    return None
+
+
 def check_disjoint(test_files: list[Path], test_images: list[np.ndarray], files: list[Path],
                    images: list[np.ndarray]) -> None:
     """Fail (SystemExit) on the first held-out photograph that is also one of the others: the same file
     bytes, or the same decoded pixels (a lossless copy saved anew). Resized or re-compressed copies are
     not detected."""
-    def pixels(img: np.ndarray) -> str:
-        return hashlib.sha256(repr(img.shape).encode() + img.tobytes()).hexdigest()
-
-    by_bytes = {file_sha256(p): p for p in files}
-    by_pixels = {pixels(img): p for p, img in zip(files, images)}
     for p, img in zip(test_files, test_images):
-        same, what = by_bytes.get(file_sha256(p)), "file content"
-        if same is None:
-            same, what = by_pixels.get(pixels(img)), "pixels"
-        if same is not None:
-            raise SystemExit(f"--test-images: {p} is also a training photograph ({same}, the same {what}); "
+        copy = find_copy(p, img, files, images)
+        if copy is not None:
+            raise SystemExit(f"--test-images: {p} is also a training photograph ({copy[0]}, the same {copy[1]}); "
                              "a held-out photograph must not appear in the other sequences")
+
+
+def photograph_list(order: list[int], files: list[Path]) -> list[dict]:
+    """The photographs of a mosaic of ``files`` in tile order ``order``: file name, sha256 of the file and
+    number of tiles, sorted by file name."""
+    tiles = np.bincount(order, minlength=len(files))
+    return sorted(({"file": p.name, "sha256": file_sha256(p), "tiles": int(n)} for p, n in zip(files, tiles) if n),
+                  key=lambda d: (d["file"], d["sha256"]))
 
 
 def scenes_manifest(orders: dict[str, list[int]], held_out: tuple[str, ...], files: list[Path],
                     test_files: list[Path], **info) -> dict:
     """``scenes.json``: ``info``, the held-out sequences, and per sequence the photographs of its mosaic
-    (file name, sha256 of the file, number of tiles), sorted by file name."""
-    digests = {p: file_sha256(p) for p in {*files, *test_files}}
+    (:func:`photograph_list`)."""
+    sequences = {seq: {"held_out": seq in held_out, "photographs": photograph_list(
+        order, test_files if seq in held_out else files)} for seq, order in orders.items()}
+    return {**info, "held_out": list(held_out), "sequences": sequences}
+
+
+def panorama_manifest(sources: dict[str, Path | None], orders: dict[str, list[int]], held_out: tuple[str, ...],
+                      files: list[Path], **info) -> dict:
+    """``scenes.json`` of a panorama run: ``info``, the held-out sequences, and per sequence its panorama,
+    ``{"file": name, "sha256": of the file}``, or, for a source None, ``"mosaic"`` and the photographs of
+    the sequence's mosaic of ``files`` (:func:`photograph_list`)."""
     sequences = {}
-    for seq, order in orders.items():
-        source = test_files if seq in held_out else files
-        tiles = np.bincount(order, minlength=len(source))
-        sequences[seq] = {"held_out": seq in held_out, "photographs": sorted(
-            ({"file": p.name, "sha256": digests[p], "tiles": int(n)} for p, n in zip(source, tiles) if n),
-            key=lambda d: (d["file"], d["sha256"]))}
+    for seq, source in sources.items():
+        sequences[seq] = {"held_out": seq in held_out}
+        if source is None:
+            sequences[seq].update(panorama="mosaic", photographs=photograph_list(orders[seq], files))
+        else:
+            sequences[seq]["panorama"] = {"file": source.name, "sha256": file_sha256(source)}
     return {**info, "held_out": list(held_out), "sequences": sequences}
 
 
@@ -258,22 +320,258 @@ def render(src: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_
     return frames
 
 
+def resize(img: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``img`` resized to ``size`` = (width, height): area averaging to shrink, bilinear to enlarge."""
+    shrink = size[0] * size[1] < img.shape[0] * img.shape[1]
+    return cv2.resize(img, size, interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR)
+
+
+def wrap_photograph(photo: np.ndarray, width: int, vfov_deg: float = PHOTO_VFOV_DEG) -> np.ndarray:
+    """A plain photograph (RGB uint8) as a ``width // 2`` x ``width`` equirectangular panorama: it spans
+    about ``vfov_deg`` of latitude around the horizon and is tiled across the 360 degrees of longitude,
+    every other copy mirrored. The number of copies is even, so that every seam, the one at +-180
+    degrees too, joins a column with itself; the strip of copies is stretched horizontally to fit. Above
+    and below: the smooth, textureless sky and ground of :func:`flatten_bands`."""
+    height = width // 2
+    k = int(round(height * (180 - vfov_deg) / 360))  # rows of sky (and of ground)
+    h, w = photo.shape[:2]
+    copies = max(2, 2 * int(round(360 / (vfov_deg * w / h) / 2)))
+    strip = np.concatenate([photo if c % 2 == 0 else photo[:, ::-1] for c in range(copies)], 1)
+    pano = np.zeros((height, width, 3), np.uint8)
+    pano[k:height - k] = resize(strip, (width, height - 2 * k))
+    return flatten_bands(pano, 2 * k / height)
+
+
+def equirectangular(image: np.ndarray, width: int, vfov_deg: float = PHOTO_VFOV_DEG) -> np.ndarray:
+    """``image`` (RGB uint8) as a ``width // 2`` x ``width`` equirectangular panorama: resized if it is one
+    (width / height in [1.9, 2.1]), else wrapped (:func:`wrap_photograph`)."""
+    h, w = image.shape[:2]
+    if 1.9 <= w / h <= 2.1:
+        return resize(image, (width, width // 2))
+    return wrap_photograph(image, width, vfov_deg)
+
+
+def render_panorama(pano: np.ndarray, R_w: np.ndarray, width: int, height: int,
+                    view_hfov_deg: float = 50.0) -> list[np.ndarray]:
+    """Views of the equirectangular ``pano`` (longitude -180..180 degrees across, latitude 90..-90 down)
+    by a rotating pinhole camera. ``R_w``: (n, 3, 3) camera-to-world. The ray of frame pixel x is
+    d = R_w K^-1 x (camera and world: x right, y down, z forward), longitude atan2(d_x, d_z), latitude
+    atan2(-d_y, |(d_x, d_z)|): the world's z axis is the panorama's centre, its x axis longitude 90.
+    Bilinear (cv2.remap), wrapping in longitude."""
+    hp, wp = pano.shape[:2]
+    u, v = np.meshgrid(np.arange(width, dtype=float), np.arange(height, dtype=float))
+    rays = np.stack([u, v, np.ones_like(u)], -1) @ np.linalg.inv(intrinsics(width, height, view_hfov_deg)).T
+    wrapped = np.concatenate([pano[:, -1:], pano, pano[:, :1]], 1)  # each edge's column past the other edge
+    frames = []
+    for R in R_w:
+        d = rays @ R.T
+        lon = np.arctan2(d[..., 0], d[..., 2])
+        lat = np.arctan2(-d[..., 1], np.hypot(d[..., 0], d[..., 2]))
+        map_x = (lon / (2 * np.pi) + 0.5) * wp + 0.5  # pixel centres at +0.5, one column of padding
+        map_y = (0.5 - lat / np.pi) * hp - 0.5
+        frames.append(cv2.remap(wrapped, map_x.astype(np.float32), map_y.astype(np.float32), cv2.INTER_LINEAR,
+                                borderMode=cv2.BORDER_REPLICATE))
+    return frames
+
+
+def panorama_views(scene: np.ndarray, R_w: np.ndarray, width: int, height: int, view_hfov_deg: float,
+                   vfov_deg: float, grey: bool = False) -> list[np.ndarray]:
+    """:func:`render_panorama` of ``scene`` (RGB uint8) made a panorama (:func:`equirectangular`) of
+    2 pi f columns, one panorama pixel per frame pixel at the image centre; ``grey``: in grey levels."""
+    f = intrinsics(width, height, view_hfov_deg)[0, 0]
+    pano = equirectangular(scene, 2 * int(round(math.pi * f)), vfov_deg)
+    return render_panorama(cv2.cvtColor(pano, cv2.COLOR_RGB2GRAY) if grey else pano, R_w, width, height,
+                           view_hfov_deg)
+
+
+def panorama_source(s: int, seq: str, held_out: tuple[str, ...], panoramas: Sequence[Source],
+                    test_panorama: Source) -> Source:
+    """The panorama of sequence number ``s`` (named ``seq``): ``test_panorama`` if it is held out, else
+    ``panoramas[s % len(panoramas)]`` (the held-out sequences keep their places in the cycle)."""
+    return test_panorama if seq in held_out else panoramas[s % len(panoramas)]
+
+
+def smooth_noise(n: int, rng: np.random.Generator, sigma: float) -> np.ndarray:
+    """(n,) stationary Gaussian noise of unit std: white noise smoothed by a Gaussian of ``sigma`` frames
+    (a step k -> k + 1 changes it by about 1 / (sigma sqrt 2))."""
+    r = int(math.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma) ** 2)
+    return np.convolve(rng.standard_normal(n + 2 * r), kernel / math.sqrt((kernel ** 2).sum()), "valid")
+
+
+def soft_limit(x: np.ndarray, bound: float) -> np.ndarray:
+    """``bound tanh(x / bound)``: about ``x`` where it is small, smoothly inside +-bound."""
+    return bound * np.tanh(x / bound)
+
+
+def fold(angle: np.ndarray, bound: float) -> np.ndarray:
+    """``angle`` reflected into [-bound, bound] (unchanged inside): every step keeps its size."""
+    return bound - np.abs(np.mod(angle + bound, 4 * bound) - 2 * bound)
+
+
+def euler_orientations(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+    """(n,) angles in degrees -> (n, 3, 3) camera-to-world rotations R_y(yaw) R_x(pitch) R_z(roll), as
+    :func:`random_walk_orientations` composes them."""
+    yaw, pitch, roll = np.radians(yaw), np.radians(pitch), np.radians(roll)
+    return axis_rotation(1, yaw) @ axis_rotation(0, pitch) @ axis_rotation(2, roll)
+
+
+def car_orientations(n: int, rng: np.random.Generator, yaw_bound_deg: float | None = None) -> np.ndarray:
+    """(n, 3, 3) camera-to-world rotations of a car's camera, a frame every 0.1 s (KITTI's 10 Hz).
+
+    Yaw rate (degrees a frame): a smooth wander (:func:`smooth_noise`, std 0.3, 1 s) plus turns, one
+    after a gap of exponentially distributed length (mean 150 frames), of 60-100 degrees either way,
+    over 30-60 frames with a raised-cosine rate. Pitch and roll: smooth noise of std 0.5 and 0.3
+    degrees (1.5 s) inside +-1.5 and +-1 degrees (:func:`soft_limit`). Yaw starts anywhere and is free
+    (``yaw_bound_deg`` None: full turns, for a panorama) or folded into +-``yaw_bound_deg`` (:func:`fold`).
+    Consecutive relative rotations: mean 0.3-0.8 degrees a sequence, mostly yaw (module docstring).
+    """
+    yaw0 = rng.uniform(-180, 180) if yaw_bound_deg is None else rng.uniform(-0.5, 0.5) * yaw_bound_deg
+    rate = 0.3 * smooth_noise(n, rng, 10.0)
+    k = int(rng.exponential(150))
+    while k < n:
+        duration = int(rng.integers(30, 61))
+        angle = rng.uniform(60, 100) * rng.choice((-1.0, 1.0))
+        pulse = angle / duration * (1 - np.cos(2 * np.pi * np.arange(duration) / duration))  # sums to angle
+        rate[k:k + duration] += pulse[:n - k]
+        k += duration + int(rng.exponential(150))
+    yaw = yaw0 + np.concatenate([[0.0], np.cumsum(rate[:-1])])
+    pitch = soft_limit(0.5 * smooth_noise(n, rng, 15.0), 1.5)
+    roll = soft_limit(0.3 * smooth_noise(n, rng, 15.0), 1.0)
+    return euler_orientations(yaw if yaw_bound_deg is None else fold(yaw, yaw_bound_deg), pitch, roll)
+
+
+def drone_orientations(n: int, rng: np.random.Generator, yaw_bound_deg: float | None = None) -> np.ndarray:
+    """(n, 3, 3) camera-to-world rotations of a drone's camera, a frame every 0.05 s (EuRoC's 20 Hz).
+
+    Roll and pitch: smooth noise (:func:`smooth_noise`) of std 8 degrees over 5 frames inside +-15
+    degrees (:func:`soft_limit`); yaw rate: smooth noise of std 1.2 degrees a frame (10 frames). Yaw
+    starts anywhere and is free or folded as in :func:`car_orientations`. Consecutive relative
+    rotations: mean about 1.6 degrees, on all three axes (module docstring).
+    """
+    yaw0 = rng.uniform(-180, 180) if yaw_bound_deg is None else rng.uniform(-0.5, 0.5) * yaw_bound_deg
+    rate = 1.2 * smooth_noise(n, rng, 10.0)
+    yaw = yaw0 + np.concatenate([[0.0], np.cumsum(rate[:-1])])
+    pitch = soft_limit(8.0 * smooth_noise(n, rng, 5.0), 15.0)
+    roll = soft_limit(8.0 * smooth_noise(n, rng, 5.0), 15.0)
+    return euler_orientations(yaw if yaw_bound_deg is None else fold(yaw, yaw_bound_deg), pitch, roll)
+
+
+def orientations(trajectory: str, n: int, rng: np.random.Generator, yaw_step_deg: float,
+                 free_yaw: bool) -> np.ndarray:
+    """(n, 3, 3) camera-to-world rotations of ``trajectory`` (one of ``TRAJECTORIES``): the random walk
+    (``yaw_step_deg``, yaw within +-30 degrees whatever the scene), or a car's or a drone's, their yaw
+    free (``free_yaw``, a panorama) or within +-``PLANAR_YAW_BOUND`` (the planar mosaic's homography)."""
+    if trajectory == "random":
+        return random_walk_orientations(n, rng, yaw_step_deg)
+    walk = car_orientations if trajectory == "car" else drone_orientations
+    return walk(n, rng, None if free_yaw else PLANAR_YAW_BOUND)
+
+
+def rotation_vectors_deg(R: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations -> (n, 3) rotation vectors (axis times angle) in degrees."""
+    v = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], -1) / 2
+    s = np.linalg.norm(v, axis=-1, keepdims=True)  # sin(angle)
+    angle = np.arctan2(s, (np.trace(R, axis1=1, axis2=2)[:, None] - 1) / 2)
+    return np.degrees(v * np.where(s > 1e-15, angle / np.maximum(s, 1e-15), 1.0))
+
+
+def relative_rotation_stats(R_w: np.ndarray) -> str:
+    """A line on the relative rotations R_21 = R_w2^T R_w1 of consecutive frames of ``R_w`` (n, 3, 3):
+    mean angle and mean |component| of their rotation vectors about the camera's x, y (yaw), z."""
+    v = np.abs(rotation_vectors_deg(R_w[1:].transpose(0, 2, 1) @ R_w[:-1]))
+    if not len(v):
+        return "one frame, no relative rotation"
+    angles, (x, y, z) = np.linalg.norm(v, axis=1), v.mean(0)
+    return (f"mean relative rotation {angles.mean():.2f} deg (|x| {x:.2f}, |y| {y:.2f}, |z| {z:.2f}), "
+            f"max {angles.max():.2f}")
+
+
+def exposure_gains(n: int, rng: np.random.Generator, std: float) -> np.ndarray:
+    """(n,) multiplicative gains exp(g) of an auto exposure: g a smooth random walk (the running sum of
+    :func:`smooth_noise`, 10 frames), shifted and scaled to mean 0 and std ``std`` over the sequence."""
+    g = np.cumsum(smooth_noise(n, rng, 10.0))
+    g -= g.mean()
+    s = g.std()
+    return np.exp(std * g / s) if s > 0 else np.ones(n)
+
+
+def centre_flow(R_prev: np.ndarray, R: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(2,) image displacement (dx, dy) pixels, from the previous frame (camera-to-world ``R_prev``) to
+    this one (``R``), of the scene point at this frame's principal point: the rotation's optical flow."""
+    c = K[:, 2]
+    x = K @ R_prev.T @ R @ np.linalg.inv(K) @ c
+    return c[:2] - x[:2] / x[2]
+
+
+def line_kernel(direction: np.ndarray, length: float) -> np.ndarray:
+    """A blur kernel (odd square, sums to 1): a segment of ``length`` pixels through the centre along
+    ``direction`` (dx, dy), each pixel weighted by 1 - its distance to the segment (anti-aliased)."""
+    m = int(math.ceil(length / 2)) + 1
+    y, x = np.mgrid[-m:m + 1, -m:m + 1].astype(float)
+    u = direction / np.linalg.norm(direction)
+    t = np.clip(x * u[0] + y * u[1], -length / 2, length / 2)
+    w = np.clip(1 - np.hypot(x - t * u[0], y - t * u[1]), 0, None)
+    return (w / w.sum()).astype(np.float32)
+
+
+def camera_effects(frames: list[np.ndarray], R_w: np.ndarray, K: np.ndarray, motion_blur: float,
+                   exposure_drift: float, rng: np.random.Generator | None) -> list[np.ndarray]:
+    """``frames`` (uint8, orientations ``R_w``, intrinsics ``K``) through a camera's motion blur and auto
+    exposure; ``frames`` themselves if both are 0. Motion blur: frame k (k >= 1) convolved with a
+    :func:`line_kernel` along :func:`centre_flow` from frame k - 1, ``motion_blur`` times its length.
+    Exposure drift: every frame times :func:`exposure_gains` of std ``exposure_drift`` (drawn from
+    ``rng``), clipped to [0, 255]."""
+    if motion_blur == 0 and exposure_drift == 0:
+        return frames
+    gains = exposure_gains(len(frames), rng, exposure_drift) if exposure_drift > 0 else np.ones(len(frames))
+    out = []
+    for k, (frame, gain) in enumerate(zip(frames, gains)):
+        img = frame.astype(np.float32)
+        if motion_blur > 0 and k > 0:
+            flow = centre_flow(R_w[k - 1], R_w[k], K)
+            length = motion_blur * float(np.linalg.norm(flow))
+            if length > 0:
+                img = cv2.filter2D(img, -1, line_kernel(flow, length), borderType=cv2.BORDER_REFLECT)
+        out.append(np.clip(np.rint(img * gain), 0, 255).astype(np.uint8))
+    return out
+
+
 def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
                 width: int = 320, height: int = 120, yaw_step_deg: float = 2.0, flat_fraction: float = 0.0,
                 grid: tuple[int, int] = (8, 6), exposure: tuple[float, float] | None = KITTI_EXPOSURE,
                 test_images: Sequence[np.ndarray] = (), held_out: tuple[str, ...] = (),
-                test_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
+                test_rng: np.random.Generator | None = None, trajectory: str = "random",
+                panoramas: Sequence[np.ndarray | None] = (), test_panorama: np.ndarray | None = None,
+                panorama_vfov_deg: float = PHOTO_VFOV_DEG, motion_blur: float = 0.0, exposure_drift: float = 0.0,
+                effects_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
     """KITTI layout. ``grid`` = (cols, rows) of the mosaic: with small tiles every view holds several
     photographs, so that all sequences have alike image statistics, as KITTI's city drives do.
     The sequences in ``held_out`` show ``test_images`` only (tile order from ``test_rng``), the others
-    ``images`` only. Returns each sequence's tile order (indices into its images)."""
+    ``images`` only. Returns each sequence's tile order (indices into its images).
+
+    With ``panoramas`` (RGB images, None for the sequence's own mosaic) every sequence views a panorama
+    (:func:`panorama_source`; the held-out ones ``test_panorama``), with ``exposure`` applied to the
+    photographs (a mosaic's tiles, a file's image) and ``panorama_vfov_deg`` to their wrap. ``trajectory``:
+    :func:`orientations`; ``motion_blur``, ``exposure_drift`` and ``effects_rng``: :func:`camera_effects`."""
     (out / "poses").mkdir(parents=True, exist_ok=True)
+    K = intrinsics(width, height, 50.0)
     orders = {}
     for s, seq in enumerate(KITTI_SEQUENCES):
-        R_w = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        orders[seq] = scene_order(seq, len(images), rng, grid[0] * grid[1], held_out, len(test_images), test_rng)
-        scene = tile_mosaic(test_images if seq in held_out else images, orders[seq], *grid, exposure=exposure)
-        frames = render(flatten_bands(scene, flat_fraction), R_w, width, height)
+        R_w = orientations(trajectory, n_frames, rng, yaw_step_deg, free_yaw=bool(panoramas))
+        orders[seq] = scene_order(seq, len(images), rng, grid[0] * grid[1], () if panoramas else held_out,
+                                  len(test_images), test_rng)
+        source = panorama_source(s, seq, held_out, panoramas, test_panorama) if panoramas else None
+        if source is not None:
+            scene = source if exposure is None else expose(source, *exposure)
+        else:
+            scene = tile_mosaic(test_images if seq in held_out else images, orders[seq], *grid, exposure=exposure)
+        if panoramas:
+            frames = panorama_views(scene, R_w, width, height, 50.0, panorama_vfov_deg)
+        else:
+            frames = render(flatten_bands(scene, flat_fraction), R_w, width, height)
+        frames = camera_effects(frames, R_w, K, motion_blur, exposure_drift, effects_rng)
+        print(f"  KITTI {seq}: {relative_rotation_stats(R_w)}")
         seq_dir = out / "sequences" / seq
         for cam in ("image_2", "image_0"):
             (seq_dir / cam).mkdir(parents=True, exist_ok=True)
@@ -344,16 +642,28 @@ distortion_coefficients: [0.0, 0.0, 0.0, 0.0]
 def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.random.Generator,
                 width: int = 188, height: int = 120, n_unmatched: int = 3, yaw_step_deg: float = 8.0,
                 test_images: Sequence[np.ndarray] = (), held_out: tuple[str, ...] = (),
-                test_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
-    """EuRoC layout; ``test_images``, ``held_out``, ``test_rng`` and the return value as in :func:`write_kitti`."""
+                test_rng: np.random.Generator | None = None, trajectory: str = "random",
+                panoramas: Sequence[np.ndarray | None] = (), test_panorama: np.ndarray | None = None,
+                panorama_vfov_deg: float = PHOTO_VFOV_DEG, motion_blur: float = 0.0, exposure_drift: float = 0.0,
+                effects_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
+    """EuRoC layout (grey frames); the other arguments and the return value as in :func:`write_kitti`
+    (no ``exposure``: the photographs as they are)."""
     R_bs = T_BS[:3, :3]
     t0 = 1403636579763555584
+    K = intrinsics(width, height, 60.0)
     orders = {}
     for s, seq in enumerate(EUROC_SEQUENCES):
-        R_wc = random_walk_orientations(n_frames, rng, yaw_step_deg)
-        orders[seq] = scene_order(seq, len(images), rng, 4 * 3, held_out, len(test_images), test_rng)
-        src = cv2.cvtColor(tile_mosaic(test_images if seq in held_out else images, orders[seq]), cv2.COLOR_RGB2GRAY)
-        frames = render(src, R_wc, width, height, view_hfov_deg=60.0)
+        R_wc = orientations(trajectory, n_frames, rng, yaw_step_deg, free_yaw=bool(panoramas))
+        orders[seq] = scene_order(seq, len(images), rng, 4 * 3, () if panoramas else held_out,
+                                  len(test_images), test_rng)
+        source = panorama_source(s, seq, held_out, panoramas, test_panorama) if panoramas else None
+        scene = source if source is not None else tile_mosaic(test_images if seq in held_out else images, orders[seq])
+        if panoramas:
+            frames = panorama_views(scene, R_wc, width, height, 60.0, panorama_vfov_deg, grey=True)
+        else:
+            frames = render(cv2.cvtColor(scene, cv2.COLOR_RGB2GRAY), R_wc, width, height, view_hfov_deg=60.0)
+        frames = camera_effects(frames, R_wc, K, motion_blur, exposure_drift, effects_rng)
+        print(f"  EuRoC {seq}: {relative_rotation_stats(R_wc)}")
         cam = out / seq / "mav0" / "cam0"
         (cam / "data").mkdir(parents=True, exist_ok=True)
         times = t0 + s * 10**12 + np.arange(n_frames, dtype=np.int64) * 50_000_000
@@ -400,6 +710,17 @@ def sequence_list(p: argparse.ArgumentParser, option: str, value: str, valid: tu
     return tuple(v for v in valid if v in names)
 
 
+def read_option_image(p: argparse.ArgumentParser, option: str, path: Path) -> np.ndarray:
+    """The RGB uint8 image in the file ``path`` given to ``option``; an argparse error if there is no such
+    file or it cannot be decoded."""
+    if not path.is_file():
+        p.error(f"{option}: {path} is not a file")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        p.error(f"{option}: {path} cannot be decoded as an image")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--out", default="demo_data", help="output folder (gets kitti/ and euroc/)")
@@ -408,16 +729,41 @@ def main() -> None:
                    help="scene shift: the --test-seqs and --mav-test-seqs sequences show the photographs in DIR "
                         "only, the others --images (or scikit-image's) only; writes scenes.json")
     p.add_argument("--test-seqs", default=None, metavar="LIST",
-                   help="with --test-images: comma-separated KITTI sequences to hold out (default 00, rotlearn's "
-                        "data.test_seq; '' for none)")
+                   help="with --test-images or --test-panorama: comma-separated KITTI sequences to hold out "
+                        "(default 00, rotlearn's data.test_seq; '' for none)")
     p.add_argument("--mav-test-seqs", default=None, metavar="LIST",
-                   help="with --test-images: comma-separated EuRoC flights to hold out, e.g. transition_01 "
-                        "(default none: the EuRoC data as without --test-images)")
+                   help="with --test-images or --test-panorama: comma-separated EuRoC flights to hold out, e.g. "
+                        "transition_01 (default none: the EuRoC data as without the option)")
+    p.add_argument("--panorama", default=None, metavar="FILE[,FILE...]",
+                   help="every sequence views an equirectangular panorama instead of the planar mosaic (sequence "
+                        "number s: the s-th file mod their number); a plain photograph (not about 2:1) is wrapped "
+                        "around 360 degrees, sky and ground above and below; 'mosaic': the sequence's mosaic of "
+                        "the normal photographs, wrapped; writes scenes.json")
+    p.add_argument("--test-panorama", default=None, metavar="FILE",
+                   help="with --panorama: the --test-seqs (default 00) and --mav-test-seqs sequences view FILE; "
+                        "every other sequence is byte for byte as without the option")
+    p.add_argument("--panorama-vfov", type=float, default=None, metavar="DEG",
+                   help=f"with --panorama: latitude span of a wrapped photograph (default {PHOTO_VFOV_DEG:g}), "
+                        "in [5, 175]")
+    p.add_argument("--trajectory", choices=TRAJECTORIES, default="random",
+                   help="the orientations: random (the bounded random walk, --yaw-step), car (smooth yaw with "
+                        "turns, pitch and roll within 1-2 degrees) or drone (smooth attitude on all axes, roll and "
+                        "pitch within 15 degrees); with --panorama car and drone turn freely")
+    p.add_argument("--mav-trajectory", choices=TRAJECTORIES, default=None,
+                   help="EuRoC: the orientations (default: --trajectory's)")
+    p.add_argument("--exposure-drift", type=float, default=0.0, metavar="X",
+                   help="auto exposure: every frame times exp(g), g a smooth random walk with std X over the "
+                        "sequence (e.g. 0.3; default 0, off)")
+    p.add_argument("--motion-blur", type=float, default=0.0, metavar="S",
+                   help="blur every frame along the image motion of its centre since the previous frame, over S "
+                        "times its length (default 0, off)")
     p.add_argument("--frames", type=int, default=1600, help="frames per KITTI sequence")
     p.add_argument("--mav-frames", type=int, default=600, help="frames per EuRoC sequence")
-    p.add_argument("--yaw-step", type=float, default=2.0,
-                   help="KITTI: std of the yaw step between frames (degrees; KITTI's are mostly below 1-2)")
-    p.add_argument("--mav-yaw-step", type=float, default=8.0, help="EuRoC: std of the yaw step (degrees)")
+    p.add_argument("--yaw-step", type=float, default=None,
+                   help="KITTI, --trajectory random: std of the yaw step between frames (degrees, default 2; "
+                        "KITTI's are mostly below 1-2)")
+    p.add_argument("--mav-yaw-step", type=float, default=None,
+                   help="EuRoC, --trajectory random: std of the yaw step (degrees, default 8)")
     p.add_argument("--grid", default="8x6",
                    help="KITTI: the mosaic's COLSxROWS tiles (4x3: one photograph fills most of a view)")
     p.add_argument("--exposure", default=",".join(f"{v:g}" for v in KITTI_EXPOSURE),
@@ -441,40 +787,98 @@ def main() -> None:
             raise ValueError
     except ValueError:
         p.error(f"--exposure must be MEAN,STD with 0 < MEAN < 255 and STD > 0, or 'none', got {a.exposure!r}")
-    if a.test_images is None and (a.test_seqs is not None or a.mav_test_seqs is not None):
-        p.error("--test-seqs and --mav-test-seqs need --test-images DIR (the held-out photographs)")
+    for option, value in (("--exposure-drift", a.exposure_drift), ("--motion-blur", a.motion_blur)):
+        if not 0 <= value < math.inf:
+            p.error(f"{option} must be a number >= 0, got {value}")
+    mav_trajectory = a.mav_trajectory or a.trajectory
+    for option, value, layout, trajectory in (("--yaw-step", a.yaw_step, "KITTI", a.trajectory),
+                                              ("--mav-yaw-step", a.mav_yaw_step, "EuRoC", mav_trajectory)):
+        if value is not None and trajectory != "random":
+            p.error(f"{option} is the random walk's step, and the {layout} trajectory is {trajectory!r}")
+    panorama_names, panorama_files, panoramas, test_panorama = [], [], [], None
+    if a.panorama is None:
+        for option, value in (("--test-panorama", a.test_panorama), ("--panorama-vfov", a.panorama_vfov)):
+            if value is not None:
+                p.error(f"{option} needs --panorama (the panoramas of the other sequences)")
+    else:
+        if a.test_images is not None:
+            p.error("--test-images holds out photographs of the planar mosaic; with --panorama, hold out a "
+                    "panorama with --test-panorama FILE")
+        if a.flat_fraction > 0:
+            p.error("--flat-fraction is for the planar mosaic; with --panorama a wrapped photograph has its sky "
+                    "and ground (--panorama-vfov)")
+        if a.panorama_vfov is not None and not 5 <= a.panorama_vfov <= 175:
+            p.error(f"--panorama-vfov must be in [5, 175] degrees, got {a.panorama_vfov}")
+        panorama_names = [v.strip() for v in a.panorama.split(",") if v.strip()]
+        if not panorama_names:
+            p.error(f"--panorama names no file (FILE[,FILE...] or 'mosaic'), got {a.panorama!r}")
+        panorama_files = [None if v == "mosaic" else Path(v) for v in panorama_names]
+        panoramas = [None if f is None else read_option_image(p, "--panorama", f) for f in panorama_files]
+        if a.test_panorama is not None:
+            test_panorama = read_option_image(p, "--test-panorama", Path(a.test_panorama))
+    held_option = ("--test-images" if a.test_images is not None else
+                   "--test-panorama" if a.test_panorama is not None else None)
+    if held_option is None and (a.test_seqs is not None or a.mav_test_seqs is not None):
+        p.error("--test-seqs and --mav-test-seqs need --test-images DIR or --test-panorama FILE (what the held-out "
+                "sequences show)")
     kitti_held_out = sequence_list(p, "--test-seqs", "00" if a.test_seqs is None else a.test_seqs, KITTI_SEQUENCES)
     euroc_held_out = sequence_list(p, "--mav-test-seqs", a.mav_test_seqs or "", EUROC_SEQUENCES)
-    if a.test_images is None:
+    if held_option is None:
         kitti_held_out = euroc_held_out = ()
     elif not kitti_held_out and not euroc_held_out:
-        p.error("--test-images holds out nothing: --test-seqs is empty and --mav-test-seqs names no flight")
+        p.error(f"{held_option} holds out nothing: --test-seqs is empty and --mav-test-seqs names no flight")
     kitti_images, euroc_images = load_images(a.images, leave_out=FINE_TEXTURES), load_images(a.images)
     test_files, test_images = [], []
     if a.test_images is not None:
         test_files, test_images = image_files(a.test_images), load_images(a.test_images)
         # Against all of the normal photographs, the pure textures too: the EuRoC flights show them.
         check_disjoint(test_files, test_images, image_files(a.images), euroc_images)
+    if test_panorama is not None:
+        # Against the panorama files and, where a sequence views its mosaic, all of the normal photographs.
+        files = [f for f in panorama_files if f is not None]
+        images = [img for img in panoramas if img is not None]
+        if None in panorama_files:
+            files, images = files + image_files(a.images), images + euroc_images
+        copy = find_copy(Path(a.test_panorama), test_panorama, files, images)
+        if copy is not None:
+            p.error(f"--test-panorama: {a.test_panorama} is also shown by the other sequences ({copy[0]}, the same "
+                    f"{copy[1]}); a held-out panorama must be new to them")
     out = Path(a.out)
+    views = {"panoramas": panoramas, "test_panorama": test_panorama, "motion_blur": a.motion_blur,
+             "panorama_vfov_deg": PHOTO_VFOV_DEG if a.panorama_vfov is None else a.panorama_vfov,
+             "exposure_drift": a.exposure_drift}
     # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is; the
-    # held-out mosaics from two more, so that they leave the other sequences as they are.
-    orders = write_kitti(out / "kitti", kitti_images, a.frames, np.random.default_rng(a.seed), yaw_step_deg=a.yaw_step,
-                         flat_fraction=a.flat_fraction, grid=grid, exposure=exposure, test_images=test_images,
-                         held_out=kitti_held_out, test_rng=np.random.default_rng([a.seed, 2]))
+    # held-out mosaics from two more, so that they leave the other sequences as they are; the exposure
+    # drift from two more, so that the options before it leave the orientations and mosaics as they are.
+    orders = write_kitti(out / "kitti", kitti_images, a.frames, np.random.default_rng(a.seed),
+                         yaw_step_deg=2.0 if a.yaw_step is None else a.yaw_step, flat_fraction=a.flat_fraction,
+                         grid=grid, exposure=exposure, test_images=test_images, held_out=kitti_held_out,
+                         test_rng=np.random.default_rng([a.seed, 2]), trajectory=a.trajectory,
+                         effects_rng=np.random.default_rng([a.seed, 4]), **views)
     mav_orders = write_euroc(out / "euroc", euroc_images, a.mav_frames, np.random.default_rng([a.seed, 1]),
-                             yaw_step_deg=a.mav_yaw_step, test_images=test_images, held_out=euroc_held_out,
-                             test_rng=np.random.default_rng([a.seed, 3]))
-    # A layout without held-out sequences is as without --test-images, with no scenes.json.
-    for layout, held_out, seq_orders, files in (("kitti", kitti_held_out, orders, image_files(a.images, FINE_TEXTURES)),
-                                                ("euroc", euroc_held_out, mav_orders, image_files(a.images))):
-        if not held_out:
-            (out / layout / "scenes.json").unlink(missing_ok=True)  # a stale manifest would prove a split that is gone
+                             yaw_step_deg=8.0 if a.mav_yaw_step is None else a.mav_yaw_step, test_images=test_images,
+                             held_out=euroc_held_out, test_rng=np.random.default_rng([a.seed, 3]),
+                             trajectory=mav_trajectory, effects_rng=np.random.default_rng([a.seed, 5]), **views)
+    # A layout without panoramas or held-out sequences is as without the options, with no scenes.json.
+    test_file = None if a.test_panorama is None else Path(a.test_panorama)
+    for layout, sequences, held_out, seq_orders, files in (
+            ("kitti", KITTI_SEQUENCES, kitti_held_out, orders, image_files(a.images, FINE_TEXTURES)),
+            ("euroc", EUROC_SEQUENCES, euroc_held_out, mav_orders, image_files(a.images))):
+        info = {"seed": a.seed, "images": a.images or "scikit-image"}
+        if panoramas:
+            sources = {seq: panorama_source(s, seq, held_out, panorama_files, test_file)
+                       for s, seq in enumerate(sequences)}
+            manifest = panorama_manifest(sources, seq_orders, held_out, files, **info, panorama=panorama_names,
+                                         test_panorama=a.test_panorama)
+            what = f"panoramas of {', '.join(panorama_names)}"
+        elif held_out:
+            manifest = scenes_manifest(seq_orders, held_out, files, test_files, **info, test_images=a.test_images)
+            what = f"{len(test_files)} photographs in {a.test_images}"
         else:
-            info = {"seed": a.seed, "images": a.images or "scikit-image", "test_images": a.test_images}
-            manifest = scenes_manifest(seq_orders, held_out, files, test_files, **info)
-            (out / layout / "scenes.json").write_text(json.dumps(manifest, indent=1) + "\n")
-            print(f"{layout}: {', '.join(held_out)} held out ({len(test_files)} photographs in {a.test_images}), "
-                  f"{out / layout / 'scenes.json'}")
+            (out / layout / "scenes.json").unlink(missing_ok=True)  # a stale manifest would prove a split that is gone
+            continue
+        (out / layout / "scenes.json").write_text(json.dumps(manifest, indent=1) + "\n")
+        print(f"{layout}: {', '.join(held_out) or 'nothing'} held out ({what}), {out / layout / 'scenes.json'}")
 
 
 if __name__ == "__main__":

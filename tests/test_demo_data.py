@@ -240,3 +240,197 @@ def test_scene_shift_options_are_checked(demo, monkeypatch, capsys, args, messag
     with pytest.raises(SystemExit):
         make(demo, monkeypatch, "--out", "never_written", *args)
     assert message in capsys.readouterr().err
+
+
+# --- Panoramas (--panorama, --test-panorama), trajectories (--trajectory) and camera effects.
+
+def skimage_photo(demo, name):
+    """The path of one of scikit-image's bundled photographs."""
+    return demo.image_files(None)[0].parent / name
+
+
+def angle_deg(A, B):
+    return float(np.degrees(np.arccos(np.clip((np.trace(A.T @ B) - 1) / 2, -1, 1))))
+
+
+def rotation_from_views(f1, f2, K):
+    """The rotation R with x_2 ~ K R K^-1 x_1 between two grey views of a rotating camera: SIFT matches,
+    a RANSAC homography H (1 px), K^-1 H K projected onto SO(3)."""
+    sift = cv2.SIFT_create()
+    (k1, d1), (k2, d2) = sift.detectAndCompute(f1, None), sift.detectAndCompute(f2, None)
+    matches = [m for m, n in cv2.BFMatcher().knnMatch(d1, d2, k=2) if m.distance < 0.75 * n.distance]
+    assert len(matches) > 30
+    H, _ = cv2.findHomography(np.float32([k1[m.queryIdx].pt for m in matches]),
+                              np.float32([k2[m.trainIdx].pt for m in matches]), cv2.RANSAC, 1.0)
+    U, _, Vt = np.linalg.svd(np.linalg.inv(K) @ H @ K)
+    return U @ np.diag([1.0, 1.0, np.linalg.det(U @ Vt)]) @ Vt
+
+
+def assert_rotation_seen(demo, f1, f2, K, R_21):
+    """The rotation recovered from the views is R_21 within 0.3 degrees, and none of the wrong conventions
+    (R_21^T, or one axis of its rotation vector negated where it turns more than 0.5 degrees) is."""
+    R = rotation_from_views(f1, f2, K)
+    v = demo.rotation_vectors_deg(R_21[None])[0]
+    wrong = [R_21.T] + [cv2.Rodrigues(np.radians(v * np.where(np.arange(3) == i, -1, 1)))[0]
+                        for i in range(3) if abs(v[i]) > 0.5]
+    assert len(wrong) >= 2 and angle_deg(R_21, np.eye(3)) > 1.5
+    assert angle_deg(R, R_21) < 0.3 and min(angle_deg(R, W) for W in wrong) > 0.6, (v, angle_deg(R, R_21))
+
+
+def test_panorama_views_show_the_written_rotations(demo, tmp_path, monkeypatch):
+    from rotlearn.data.mav import MavSequence
+
+    out = tmp_path / "d"
+    make(demo, monkeypatch, "--out", out, "--panorama", "mosaic", "--trajectory", "drone", "--frames", 7,
+         "--mav-frames", 10)
+    # KITTI: poses are camera-to-world, the target R_21 = R_w2^T R_w1 (rotlearn.data.kitti).
+    poses = np.loadtxt(out / "kitti" / "poses" / "02.txt").reshape(-1, 3, 4)[:, :, :3]
+    K = demo.intrinsics(320, 120, 50.0)
+    for k in (0, 2, 4):
+        f1, f2 = (cv2.imread(str(out / f"kitti/sequences/02/image_0/{i:06d}.png"), cv2.IMREAD_GRAYSCALE)
+                  for i in (k, k + 2))
+        assert_rotation_seen(demo, f1, f2, K, poses[k + 2].T @ poses[k])
+    # EuRoC: the camera's orientation as the loader reads it, R_wc = R_wb R_bs (ground truth and T_BS).
+    seq = MavSequence(out / "euroc" / "indoor_01", "indoor_01", "state_groundtruth_estimate0/data.csv",
+                      tolerance_ns=30_000_000, use_extrinsic=True)
+    K = demo.intrinsics(188, 120, 60.0)
+    for k in (3, 5, 7):
+        f1, f2 = (cv2.imread(str(seq.frames[i]), cv2.IMREAD_GRAYSCALE) for i in (k, k + 2))
+        assert_rotation_seen(demo, f1, f2, K, seq.R_wc[k + 2].T @ seq.R_wc[k])
+
+
+def smooth_photo(path, seed, size=(160, 120)):
+    """A smooth random colour texture written to ``path`` (a photograph none of the others is)."""
+    rng = np.random.default_rng(seed)
+    cv2.imwrite(str(path), cv2.GaussianBlur(rng.integers(0, 256, (size[1], size[0], 3), dtype=np.uint8), (0, 0), 2))
+    return path
+
+
+def contents(root):
+    """{path relative to ``root``: bytes} of every file under ``root``."""
+    return {p.relative_to(root): p.read_bytes() for p in root.rglob("*") if p.is_file()}
+
+
+def test_training_sequences_do_not_depend_on_the_test_panorama(demo, tmp_path, monkeypatch):
+    motorcycle, other = skimage_photo(demo, "motorcycle_left.png"), smooth_photo(tmp_path / "other.png", 0)
+    common = ["--panorama", f"mosaic,{skimage_photo(demo, 'chelsea.png')}", "--trajectory", "car",
+              "--mav-trajectory", "drone", "--exposure-drift", 0.3, "--motion-blur", 0.5, "--mav-test-seqs",
+              "transition_01", "--frames", 4, "--mav-frames", 6]
+    roots = {}
+    for name, test in (("a", motorcycle), ("again", motorcycle), ("b", other)):
+        make(demo, monkeypatch, "--out", tmp_path / name, *common, "--test-panorama", test)
+        roots[name] = contents(tmp_path / name)
+    assert roots["a"] == roots["again"]  # deterministic for a seed, with every new option
+
+    a, b = roots["a"], roots["b"]
+    assert set(a) == set(b)
+    changed = {p.parts[:3] for p in a if a[p] != b[p] and p.name != "scenes.json"}
+    assert changed == {("kitti", "sequences", "00"), ("euroc", "transition_01", "mav0")}
+    assert all(a[p] != b[p] for p in a if p.suffix == ".png" and p.parts[:3] in changed)  # every held-out frame
+    assert all(a[p] == b[p] for p in a if p.name in ("times.txt", "00.txt") or "groundtruth" in str(p))
+
+    sha = {p: hashlib.sha256(p.read_bytes()).hexdigest() for p in (motorcycle, other)}
+    for layout, held_out in (("kitti", "00"), ("euroc", "transition_01")):
+        for root, test in (("a", motorcycle), ("b", other)):
+            m = json.loads((tmp_path / root / layout / "scenes.json").read_text())
+            assert m["held_out"] == [held_out] and m["test_panorama"] == str(test) and m["seed"] == 0
+            assert m["sequences"][held_out]["panorama"] == {"file": test.name, "sha256": sha[test]}
+            sources = [e["panorama"] if e["panorama"] == "mosaic" else e["panorama"]["file"]
+                       for seq, e in m["sequences"].items() if seq != held_out]
+            assert set(sources) == {"mosaic", "chelsea.png"}  # sequence s views the s-th entry, cycling
+    mosaic = next(e for e in m["sequences"].values() if e["panorama"] == "mosaic")
+    assert sum(d["tiles"] for d in mosaic["photographs"]) == 12  # EuRoC's 4 x 3 mosaic
+
+    # Without --test-panorama the held-out sequences view their place in the cycle; the others are as above.
+    make(demo, monkeypatch, "--out", tmp_path / "none", *common[:-6], "--frames", 4, "--mav-frames", 6)
+    none = contents(tmp_path / "none")
+    assert {p.parts[:3] for p in a if a[p] != none[p] and p.name != "scenes.json"} == changed
+
+
+def test_car_turns_gently_and_mostly_in_yaw_the_drone_on_all_axes(demo):
+    def stats(R):
+        v = np.abs(demo.rotation_vectors_deg(R[1:].transpose(0, 2, 1) @ R[:-1]))
+        pitch, roll = np.degrees(np.arcsin(R[:, 1, 2])), np.degrees(np.arctan2(R[:, 1, 0], R[:, 1, 1]))
+        heading = np.degrees(np.unwrap(np.arctan2(R[:, 0, 2], R[:, 2, 2])))
+        return np.linalg.norm(v, axis=1).mean(), v.mean(0), np.abs(pitch).max(), np.abs(roll).max(), heading
+
+    car = [stats(demo.orientations("car", 2000, np.random.default_rng(s), 0.0, free_yaw=True)) for s in range(4)]
+    mean = np.mean([c[0] for c in car])
+    x, y, z = np.mean([c[1] for c in car], 0)
+    assert 0.4 < mean < 1.0 and y > 10 * (x + z)
+    assert max(c[2] for c in car) < 1.5 and max(c[3] for c in car) < 1.0
+    assert max(np.ptp(c[4]) for c in car) > 360  # with a panorama the car turns all the way round
+    drone = [stats(demo.orientations("drone", 1000, np.random.default_rng(s), 0.0, free_yaw=True)) for s in range(4)]
+    assert 1.0 < np.mean([d[0] for d in drone]) < 3.0 and np.mean([d[1] for d in drone], 0).min() > 0.4
+    assert 8 < max(d[2] for d in drone) < 15 and 8 < max(d[3] for d in drone) < 15
+    # On the planar mosaic the yaw stays within the bound the homography needs.
+    for walk in ("car", "drone"):
+        bounded = stats(demo.orientations(walk, 2000, np.random.default_rng(0), 0.0, free_yaw=False))
+        assert np.abs(bounded[4]).max() < demo.PLANAR_YAW_BOUND + 0.5
+
+
+def test_a_wrapped_photograph_has_textureless_sky_and_ground(demo):
+    photo = cv2.cvtColor(cv2.imread(str(skimage_photo(demo, "coffee.png"))), cv2.COLOR_BGR2RGB)
+    pano = demo.equirectangular(photo, 1024)
+    assert pano.shape == (512, 1024, 3) and pano.dtype == np.uint8
+    k = int(round(512 * (180 - demo.PHOTO_VFOV_DEG) / 360))  # rows of sky, and of ground
+    lap = [cv2.Laplacian(cv2.cvtColor(pano[rows], cv2.COLOR_RGB2GRAY), cv2.CV_64F)[2:-2].var()
+           for rows in (slice(0, k - 1), slice(512 - k + 1, 512), slice(k, 512 - k))]
+    assert lap[0] < 1 and lap[1] < 1 and lap[2] > 50  # sky and ground (but the gradients' uint8 steps), photographs
+    band = pano[k:512 - k].astype(int)
+    assert np.abs(band[:, 0] - band[:, -1]).mean() < 0.1 * np.abs(band[:, 0] - band[:, 300]).mean()  # no seam at 180
+    two_to_one = np.random.default_rng(0).integers(0, 256, (50, 100, 3), dtype=np.uint8)
+    assert np.array_equal(demo.equirectangular(two_to_one, 200), cv2.resize(two_to_one, (200, 100)))  # a panorama
+
+
+def test_motion_blur_follows_the_flow_and_exposure_drifts_smoothly(demo):
+    K = demo.intrinsics(320, 120, 50.0)
+    yaw = demo.euler_orientations(np.array([0.0, 1.0]), np.zeros(2), np.zeros(2))
+    flow = demo.centre_flow(yaw[0], yaw[1], K)  # turning right: the scene moves left
+    assert abs(flow[0] + K[0, 0] * np.tan(np.radians(1.0))) < 1e-9 and abs(flow[1]) < 1e-9
+    kernel = demo.line_kernel(np.array([1.0, 0.0]), 7.0)
+    m = kernel.shape[0] // 2
+    assert abs(kernel.sum() - 1) < 1e-6 and (kernel[m] > 0).sum() == 9  # 7 pixels, and a half at each end
+    assert kernel[np.arange(len(kernel)) != m].max() == 0  # on the centre row only
+    dot = np.zeros((120, 320), np.uint8)
+    dot[60, 160] = 255
+    blurred = demo.camera_effects([dot, dot], yaw, K, 2.0, 0.0, None)
+    assert np.array_equal(blurred[0], dot)  # the first frame has no previous one
+    length = 2.0 * abs(flow[0])  # 12 pixels
+    assert blurred[1].any(1).sum() == 1 and length <= blurred[1].any(0).sum() <= length + 3  # a horizontal streak
+    frames = [np.full((4, 4), 100, np.uint8)] * 400
+    assert demo.camera_effects(frames, np.stack([np.eye(3)] * 400), K, 0.0, 0.0, None) is frames  # off: untouched
+    gains = demo.exposure_gains(400, np.random.default_rng(0), 0.3)
+    assert abs(np.log(gains).std() - 0.3) < 1e-9 and np.abs(np.diff(np.log(gains))).max() < 0.05
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--panorama", "{tmp}/missing.png"], "--panorama: {tmp}/missing.png is not a file"),
+    (["--panorama", "mosaic,{tmp}/text.png"], "--panorama: {tmp}/text.png cannot be decoded as an image"),
+    (["--panorama", "mosaic", "--test-panorama", "{tmp}/text.png"],
+     "--test-panorama: {tmp}/text.png cannot be decoded"),
+    (["--panorama", "{tmp}/p.png", "--test-panorama", "{tmp}/copy.png"],
+     "--test-panorama: {tmp}/copy.png is also shown by the other sequences ({tmp}/p.png, the same file content)"),
+    (["--panorama", "mosaic", "--test-panorama", "{coffee}"], "the same file content"),  # a photograph of the mosaic
+    (["--test-panorama", "{tmp}/p.png"], "--test-panorama needs --panorama"),
+    (["--panorama", "mosaic", "--test-images", "{tmp}"], "--test-images holds out photographs of the planar mosaic"),
+    (["--panorama", "mosaic", "--flat-fraction", "0.5"], "--flat-fraction is for the planar mosaic"),
+    (["--panorama", ","], "--panorama names no file"),
+    (["--panorama", "mosaic", "--panorama-vfov", "200"], "--panorama-vfov must be in [5, 175] degrees, got 200.0"),
+    (["--motion-blur", "-1"], "--motion-blur must be a number >= 0, got -1.0"),
+    (["--exposure-drift", "nan"], "--exposure-drift must be a number >= 0, got nan"),
+    (["--trajectory", "boat"], "argument --trajectory: invalid choice: 'boat'"),
+    (["--trajectory", "car", "--yaw-step", "3"],
+     "--yaw-step is the random walk's step, and the KITTI trajectory is 'car'"),
+    (["--panorama", "mosaic", "--test-panorama", "{tmp}/p.png", "--test-seqs", ""],
+     "--test-panorama holds out nothing"),
+])
+def test_panorama_options_are_checked(demo, tmp_path, monkeypatch, capsys, args, message):
+    (tmp_path / "text.png").write_text("not an image")
+    smooth_photo(tmp_path / "p.png", 0)
+    shutil.copy(tmp_path / "p.png", tmp_path / "copy.png")
+    fill = {"tmp": tmp_path, "coffee": skimage_photo(demo, "coffee.png")}
+    with pytest.raises(SystemExit):
+        make(demo, monkeypatch, "--out", tmp_path / "never_written", *(a.format(**fill) for a in args))
+    assert message.format(**fill) in capsys.readouterr().err
+    assert not (tmp_path / "never_written").exists()

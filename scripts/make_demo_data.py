@@ -767,8 +767,8 @@ def main() -> None:
     p.add_argument("--grid", default="8x6",
                    help="KITTI: the mosaic's COLSxROWS tiles (4x3: one photograph fills most of a view)")
     p.add_argument("--exposure", default=",".join(f"{v:g}" for v in KITTI_EXPOSURE),
-                   help="KITTI: MEAN,STD grey level of every mosaic tile (a camera's auto exposure), or 'none' "
-                        "for the photographs' own")
+                   help="KITTI: MEAN,STD grey level of every mosaic tile and --panorama photograph (a camera's "
+                        "auto exposure), or 'none' for the photographs' own")
     p.add_argument("--flat-fraction", type=float, default=0.0,
                    help="KITTI: fraction of the scene's rows (top and bottom bands) made textureless, in [0, 1)")
     p.add_argument("--seed", type=int, default=0)

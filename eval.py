@@ -36,7 +36,7 @@ def run(cfg: DictConfig) -> None:
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="eval")
 def main(cfg: DictConfig) -> None:
-    # A failing evaluation leaves error.txt and metrics.json (status failed), as a training run.
+    # A failing evaluation leaves error.txt and metrics.json (status invalid_config or failed), as a training run.
     run_recorded(cfg, run)
 
 

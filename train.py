@@ -22,8 +22,8 @@ def run(cfg: DictConfig) -> float | None:
 
 @hydra.main(version_base="1.3", config_path="conf", config_name="train")
 def main(cfg: DictConfig) -> float | None:
-    # A failing job leaves error.txt and metrics.json (status failed); inside a multirun it returns
-    # the worst value and the sweep goes on (rotlearn/sweep.py).
+    # A failing job leaves error.txt and metrics.json (status invalid_config or failed; beside a finished
+    # run, failed_<time>.json); inside a multirun it returns the worst value and the sweep goes on (rotlearn/sweep.py).
     return run_recorded(cfg, run)
 
 

@@ -15,13 +15,11 @@ from pathlib import Path
 from omegaconf import DictConfig
 
 import rotlearn.config_schema  # noqa: F401  (the configs compose with the schema registered, as train.py's)
+from rotlearn.errors import UnknownNameError
 
 
-class UnknownKeyError(KeyError):
+class UnknownKeyError(UnknownNameError):
     """An override names a config key that does not exist (the message lists the valid keys)."""
-
-    def __str__(self) -> str:
-        return str(self.args[0])
 
 
 def valid_keys_message(cfg: DictConfig, key: str) -> str | None:

@@ -11,6 +11,7 @@ import yaml
 
 from rotlearn.artifacts import CONFIG_FILE, ERROR_FILE, HISTORY_FILE, TEST_ERRORS_FILE, read_metrics, read_test_errors
 from rotlearn.config_schema import SCHEMAS, schema_defaults
+from rotlearn.errors import FAILURE_STATUSES
 
 #: Config keys that, when they differ between runs, define the groups of a results table.
 GROUP_KEYS = ("rep.name", "data.name", "loss.name", "data.phi_max", "data.sigma", "data.test_seq")
@@ -28,8 +29,11 @@ def collect_runs(root: str | Path) -> tuple[list[dict[str, Any]], list[dict[str,
     """Find every run below ``root`` (a run directory or a sweep directory).
 
     Returns ``(runs, failed)``: for each finished run, its metrics.json with ``_dir`` and ``_cfg``
-    (config.yaml) added; for each failed run (metrics.json with ``"status": "failed"``) or run with a
-    config.yaml but no metrics.json, its directory and the error it recorded (``error.txt``) if any.
+    (config.yaml) added; for each run that did not finish, its directory (``_dir``), ``status`` and the
+    error it recorded: metrics.json's for ``failed`` (training failed, or a bug) and ``invalid_config``
+    (a mistake in the config, nothing trained), error.txt's last line (if any) for ``missing``, a run
+    with a config.yaml but no metrics.json (unfinished or crashed). A finished run whose directory
+    also holds ``failed_<time>.json`` (a later attempt there that failed) is a finished run.
     """
     root = Path(root)
     if not root.exists():
@@ -41,14 +45,14 @@ def collect_runs(root: str | Path) -> tuple[list[dict[str, Any]], list[dict[str,
         run_dir = cfg_path.parent
         cfg = yaml.safe_load(cfg_path.read_text()) or {}
         run = read_metrics(run_dir)
-        if run is not None and run.get("status") == "failed":  # recorded by rotlearn.sweep
-            failed.append({"_dir": run_dir, "error": run.get("error") or "failed"})
+        if run is not None and run.get("status") in FAILURE_STATUSES:  # recorded by rotlearn.sweep
+            failed.append({"_dir": run_dir, "status": run["status"], "error": run.get("error") or run["status"]})
         elif run is not None:
             run.update(_dir=run_dir, _cfg=cfg)
             runs.append(run)
         else:
             err = run_dir / ERROR_FILE
-            failed.append({"_dir": run_dir, "error": err.read_text().strip().splitlines()[-1] if err.exists() else "no metrics.json (unfinished or crashed)"})
+            failed.append({"_dir": run_dir, "status": "missing", "error": err.read_text().strip().splitlines()[-1] if err.exists() else "no metrics.json (unfinished or crashed)"})
     return runs, failed
 
 

@@ -1,8 +1,15 @@
 """Sweeps that survive failing trials: record the failure, return a worst value, summarise the sweep.
 
 ``train.py`` and ``eval.py`` run every job through :func:`run_recorded`. When a job raises, its run
-directory gets ``error.txt`` (the traceback) and ``metrics.json`` with ``"status": "failed"`` and
-the error. A single run then exits non-zero: a user's mistake (:data:`USER_ERRORS`: a bad value, a
+directory gets ``error.txt`` (the traceback) and ``metrics.json`` with the error and a ``status``:
+``"invalid_config"`` for a :class:`~rotlearn.errors.ConfigError` (a mistake in the config, found
+before training: ``rotlearn.train.train`` raises every user error of its set-up as one), else
+``"failed"``. A run directory that already holds a finished run (a metrics.json without a failure
+status: a resume of a finished run that fails) keeps its metrics.json: the failure goes beside it,
+into ``failed_<time>.json`` and ``failed_<time>_error.txt``, and the run still counts as completed.
+An attempt that fails in its set-up has written nothing else either (config.yaml, checkpoints); one
+that got to train has rewritten config.yaml and the checkpoints it saved.
+A single run then exits non-zero: a user's mistake (:data:`USER_ERRORS`: a bad value, a
 missing file, malformed data) with its message alone, anything else with the traceback
 (``HYDRA_FULL_ERROR=1`` prints the traceback in every case). Inside a multirun the job returns the worst value of
 the sweep's direction instead (``+inf`` when minimising, ``-inf`` when maximising), so the basic,
@@ -19,6 +26,8 @@ import logging
 import math
 import os
 import traceback
+from contextlib import contextmanager
+from datetime import datetime
 from pathlib import Path
 from typing import Any, Callable
 
@@ -30,7 +39,8 @@ from lightning.fabric.utilities.rank_zero import rank_zero_only
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from rotlearn.artifacts import CONFIG_FILE, ERROR_FILE, METRICS_FILE, atomic_write_text, write_metrics
+from rotlearn.artifacts import CONFIG_FILE, ERROR_FILE, METRICS_FILE, atomic_write_text, read_metrics, write_metrics
+from rotlearn.errors import FAILED, FAILURE_STATUSES, INVALID_CONFIG, ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -48,18 +58,35 @@ def worst_value() -> float:
     return -math.inf if str(direction).lower().endswith("maximize") else math.inf
 
 
+def is_finished(run_dir: Path) -> bool:
+    """True when ``run_dir`` holds the metrics.json of a finished run (no failure ``status``)."""
+    metrics = read_metrics(run_dir)
+    return metrics is not None and metrics.get("status") not in FAILURE_STATUSES
+
+
 def record_failure(cfg: DictConfig, error: BaseException) -> Path:
-    """Write ``error.txt`` (traceback) and ``metrics.json`` (status failed) into the run directory."""
+    """Record a failed job in its run directory; returns the traceback's file.
+
+    ``error.txt`` (traceback) and ``metrics.json`` (the status, the error, rep, data, seed, run_dir),
+    and config.yaml if there is none; in the directory of a finished run, ``failed_<time>_error.txt``
+    and ``failed_<time>.json`` instead, and nothing of the run is touched.
+    """
     out_dir = Path(cfg.paths.output_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
-    atomic_write_text(out_dir / ERROR_FILE, text)
-    if not (out_dir / CONFIG_FILE).exists():
-        atomic_write_text(out_dir / CONFIG_FILE, OmegaConf.to_yaml(cfg))
-    metrics = {"status": "failed", "error": f"{type(error).__name__}: {error}"}
+    metrics = {"status": INVALID_CONFIG if isinstance(error, ConfigError) else FAILED,
+               "error": f"{type(error).__name__}: {error}"}
     for key, path in (("rep", "rep.name"), ("data", "data.name"), ("seed", "seed")):
         metrics[key] = OmegaConf.select(cfg, path, default=None, throw_on_resolution_failure=False)
     metrics["run_dir"] = str(out_dir)
+    if is_finished(out_dir):
+        stamp = f"failed_{datetime.now():%Y%m%d-%H%M%S-%f}"
+        atomic_write_text(out_dir / f"{stamp}_error.txt", text)
+        atomic_write_text(out_dir / f"{stamp}.json", json.dumps(metrics, indent=2, default=str) + "\n")
+        return out_dir / f"{stamp}_error.txt"
+    atomic_write_text(out_dir / ERROR_FILE, text)
+    if not (out_dir / CONFIG_FILE).exists():
+        atomic_write_text(out_dir / CONFIG_FILE, OmegaConf.to_yaml(cfg))
     write_metrics(out_dir, metrics)
     return out_dir / ERROR_FILE
 
@@ -80,15 +107,18 @@ def run_recorded(cfg: DictConfig, job: Callable[[DictConfig], Any]) -> Any:
             log.error("run failed: %s: %s (traceback in %s)", type(error).__name__, error, path)
         if in_multirun():
             return worst_value()
-        if message_only:  # a user's mistake: the message is the whole story, the traceback stays in error.txt
+        if message_only:  # a user's mistake: the message is the whole story, the traceback stays in its file
             raise SystemExit(f"Error: {error}" + (f"\n(traceback in {path}; HYDRA_FULL_ERROR=1 prints it)" if path else ""))
         raise
 
 
 #: Errors that a user's configuration or data cause (bad values, missing files, malformed data):
-#: reported as their message, not a traceback. Everything else is a bug and keeps its traceback.
-USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, TypeError, KeyError, FileNotFoundError,
-                                                 NotADirectoryError, PermissionError, OmegaConfBaseException)
+#: reported as their message, not a traceback. ``ValueError`` includes rotlearn's
+#: :class:`~rotlearn.errors.ConfigError` (and so its ``TypeError`` and ``KeyError`` kinds for unknown
+#: options and names); any other ``TypeError`` or ``KeyError``, like everything else, is a bug and
+#: keeps its traceback.
+USER_ERRORS: tuple[type[BaseException], ...] = (ValueError, FileNotFoundError, NotADirectoryError, PermissionError,
+                                                 OmegaConfBaseException)
 
 
 def is_user_error(error: BaseException) -> bool:
@@ -96,11 +126,24 @@ def is_user_error(error: BaseException) -> bool:
     return isinstance(error, USER_ERRORS)
 
 
+@contextmanager
+def config_errors():
+    """Inside, a user error (:data:`USER_ERRORS`) is re-raised as a :class:`~rotlearn.errors.ConfigError`
+    with the same message and the original as its cause: for a run's set-up, where any such error is a
+    mistake in the config."""
+    try:
+        yield
+    except ConfigError:
+        raise
+    except USER_ERRORS as error:
+        raise ConfigError(str(error)) from error
+
+
 def summarize_sweep(sweep_dir: str | Path, objective: str | None = None) -> list[dict[str, Any]]:
     """One row per trial directory of ``sweep_dir`` (those with ``.hydra/overrides.yaml``), by job number.
 
-    ``status``: ``completed`` or ``failed`` (from metrics.json), or ``missing`` when the trial left
-    no metrics.json (killed, or still running). ``objective``: the trial's ``objective`` metric.
+    ``status``: ``completed``, ``failed`` or ``invalid_config`` (from metrics.json), or ``missing`` when
+    the trial left no metrics.json (killed, or still running). ``objective``: the trial's ``objective`` metric.
     """
     rows = []
     for overrides_file in Path(sweep_dir).glob("*/.hydra/overrides.yaml"):
@@ -125,7 +168,7 @@ def write_sweep_summary(sweep_dir: str | Path, objective: str | None = None) -> 
         writer = csv.DictWriter(f, fieldnames=SUMMARY_COLUMNS)
         writer.writeheader()
         writer.writerows(rows)
-    counts = {s: sum(r["status"] == s for r in rows) for s in ("completed", "failed", "missing")}
+    counts = {s: sum(r["status"] == s for r in rows) for s in ("completed", *FAILURE_STATUSES, "missing")}
     (sweep_dir / "sweep_summary.json").write_text(json.dumps(
         {"objective": objective, **counts, "trials": rows}, indent=2, default=str) + "\n")
     return rows
@@ -140,7 +183,7 @@ class SweepSummary(Callback):
             return
         rows = write_sweep_summary(sweep_dir, OmegaConf.select(config, "optimized_metric", default=None))
         failed = [r for r in rows if r["status"] != "completed"]
-        log.info("sweep summary: %d trials, %d failed or missing -> %s", len(rows), len(failed),
+        log.info("sweep summary: %d trials, %d failed, invalid or missing -> %s", len(rows), len(failed),
                  sweep_dir / "sweep_summary.csv")
         for r in failed:
             log.warning("trial %s (%s) %s: %s", r["job"], r["overrides"], r["status"], r["error"] or "no metrics.json")

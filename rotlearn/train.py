@@ -17,10 +17,12 @@ from omegaconf import DictConfig, OmegaConf, open_dict
 from rotlearn.artifacts import HISTORY_FILE, write_config, write_metrics
 from rotlearn.calibration import check_calibration
 from rotlearn.data import build_datamodule
+from rotlearn.errors import ConfigError
 from rotlearn.evaluate import build_ood_methods, evaluate_model
 from rotlearn.guard import MODES as NONFINITE_MODES
 from rotlearn.models.autoencoder import fit_autoencoder
 from rotlearn.module import RotationModule
+from rotlearn.sweep import config_errors
 from rotlearn.trainer import make_trainer
 
 log = logging.getLogger(__name__)
@@ -51,10 +53,10 @@ def resolve_lr(cfg: DictConfig) -> float:
     if lr_range is None:
         lr = float(cfg.optim.lr)
         if not lr > 0:
-            raise ValueError(f"optim.lr must be > 0, got {cfg.optim.lr!r}")
+            raise ConfigError(f"optim.lr must be > 0, got {cfg.optim.lr!r}")
         return lr
-    if len(lr_range) != 2 or not 0 < float(lr_range[0]) <= float(lr_range[1]):
-        raise ValueError(f"optim.lr_range must be [lo, hi] with 0 < lo <= hi, got {list(lr_range)!r}")
+    if not OmegaConf.is_list(lr_range) or len(lr_range) != 2 or not 0 < float(lr_range[0]) <= float(lr_range[1]):
+        raise ConfigError(f"optim.lr_range must be [lo, hi] with 0 < lo <= hi, got {lr_range!r}")
     lo, hi = math.log(float(lr_range[0])), math.log(float(lr_range[1]))
     u = np.random.default_rng([int(cfg.seed), 0x1A]).uniform()
     return float(math.exp(lo + (hi - lo) * u))
@@ -63,12 +65,12 @@ def resolve_lr(cfg: DictConfig) -> float:
 def check_config(cfg: DictConfig) -> None:
     """Fail before any work on values that no component checks itself."""
     if not isinstance(cfg.seed, int) or isinstance(cfg.seed, bool) or cfg.seed < 0:
-        raise ValueError(f"seed must be a non-negative integer, got {cfg.seed!r}")
+        raise ConfigError(f"seed must be a non-negative integer, got {cfg.seed!r}")
     max_epochs = cfg.trainer.get("max_epochs")
     if max_epochs is not None and (not isinstance(max_epochs, int) or max_epochs < -1 or max_epochs == 0):
-        raise ValueError(f"trainer.max_epochs must be a positive integer (or -1), got {max_epochs!r}")
+        raise ConfigError(f"trainer.max_epochs must be a positive integer (or -1), got {max_epochs!r}")
     if cfg.get("nonfinite", "error") not in NONFINITE_MODES:
-        raise ValueError(f"nonfinite={cfg.nonfinite!r} is not valid; allowed: {', '.join(NONFINITE_MODES)}")
+        raise ConfigError(f"nonfinite={cfg.nonfinite!r} is not valid; allowed: {', '.join(NONFINITE_MODES)}")
 
 
 def build_module(cfg: DictConfig, input_shape: tuple[int, ...], lr: float) -> RotationModule:
@@ -108,25 +110,29 @@ def train(cfg: DictConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     """Train (and test) one model. Returns ``(metrics, objects)``; writes metrics.json and config.yaml.
 
     ``metrics`` is what metrics.json holds; ``objects`` has the ``datamodule``, ``module`` and ``trainer``.
+    The set-up (config checks, data, model, OOD methods, trainer) comes first and writes nothing into
+    the run directory; a user's mistake found there (``rotlearn.sweep.USER_ERRORS``: a bad value, an
+    unknown option, a missing file) is raised as a :class:`~rotlearn.errors.ConfigError`, its message unchanged.
     """
-    check_config(cfg)
     out_dir = Path(cfg.paths.output_dir)
+    with config_errors():
+        check_config(cfg)
+        L.seed_everything(cfg.seed, workers=True, verbose=False)
+        lr = resolve_lr(cfg)
+        ckpt_path = resolve_ckpt_path(cfg)
+        datamodule = build_datamodule(cfg.data.name, **options(cfg.data))
+        task = cfg.get("task", "rotation")
+        if task not in ("rotation", "autoencoder"):
+            raise ConfigError(f"task={task!r} is not valid; allowed: rotation, autoencoder")
+        if task == "rotation":
+            module = build_module(cfg, datamodule.input_shape, lr)
+            methods = build_ood_methods(cfg.get("ood"), module, datamodule)  # an incompatible method fails here
+            calibrate = check_calibration(str(cfg.get("calibrate", "none")), module.rep)
+            trainer = build_trainer(cfg)
     out_dir.mkdir(parents=True, exist_ok=True)
     write_config(out_dir, cfg)
-    L.seed_everything(cfg.seed, workers=True, verbose=False)
-    lr = resolve_lr(cfg)
-    ckpt_path = resolve_ckpt_path(cfg)
-
-    datamodule = build_datamodule(cfg.data.name, **options(cfg.data))
-    task = cfg.get("task", "rotation")
     if task == "autoencoder":
         return train_autoencoder(cfg, datamodule, lr, ckpt_path)
-    if task != "rotation":
-        raise ValueError(f"task={task!r} is not valid; allowed: rotation, autoencoder")
-    module = build_module(cfg, datamodule.input_shape, lr)
-    methods = build_ood_methods(cfg.get("ood"), module, datamodule)  # an incompatible method fails before training
-    calibrate = check_calibration(str(cfg.get("calibrate", "none")), module.rep)
-    trainer = build_trainer(cfg)
     log.info("rep=%s data=%s model=%s loss=%s lr=%.3g seed=%d -> %s", cfg.rep.name, cfg.data.name, cfg.model.name,
              cfg.loss.name, lr, cfg.seed, out_dir)
 

@@ -32,7 +32,7 @@ def main() -> int:
     args = parser.parse_args()
 
     runs, failed = collect_runs(args.root)
-    failures = f"{len(failed)} failed runs:\n" + "\n".join(f"- {f['_dir']}: {f['error']}" for f in failed)
+    failures = f"{len(failed)} failed runs:\n" + "\n".join(f"- {f['_dir']} ({f['status']}): {f['error']}" for f in failed)
     if not runs:
         print(f"no finished runs (metrics.json) under {args.root}" + (f"\n\n{failures}" if failed else ""),
               file=sys.stderr)

@@ -27,9 +27,10 @@ def summary(sweep_dir: Path) -> list[dict]:
 
 
 def assert_failed_trial_recorded(run_dir: Path, message: str) -> None:
+    """The trial failed on a mistake in its config (optim.lr=-1): status invalid_config, not failed."""
     assert message in (run_dir / "error.txt").read_text() and "Traceback" in (run_dir / "error.txt").read_text()
     metrics = json.loads((run_dir / "metrics.json").read_text())
-    assert metrics["status"] == "failed" and message in metrics["error"]
+    assert metrics["status"] == "invalid_config" and message in metrics["error"]
 
 
 @pytest.mark.parametrize("launcher", ["basic", "joblib"])
@@ -37,7 +38,7 @@ def test_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, launcher):
     extra = ["hydra/launcher=joblib", "hydra.launcher.n_jobs=2"] if launcher == "joblib" else []
     sweep(tmp_path, "-m", "optim.lr=-1,1e-3", *extra)
     rows = summary(tmp_path)
-    assert [(r["job"], r["status"]) for r in rows] == [("0", "failed"), ("1", "completed")]
+    assert [(r["job"], r["status"]) for r in rows] == [("0", "invalid_config"), ("1", "completed")]
     assert "optim.lr must be > 0, got -1" in rows[0]["error"] and rows[0]["objective"] == ""
     assert float(rows[1]["objective"]) > 0  # val/err_mean_deg of the trial that ran
     assert_failed_trial_recorded(tmp_path / rows[0]["dir"], "optim.lr must be > 0, got -1")
@@ -49,7 +50,7 @@ def test_failing_trial_is_recorded_and_the_sweep_goes_on(tmp_path, launcher):
         return
     report = run_script("scripts/results.py", str(tmp_path), timeout=120)
     assert report.returncode == 0, report.stderr[-2000:]
-    assert "1 failed runs:" in report.stdout and "optim.lr must be > 0, got -1" in report.stdout
+    assert "1 failed runs:" in report.stdout and "(invalid_config): ConfigError: optim.lr must be > 0, got -1" in report.stdout
 
 
 def test_submitit_local_launcher(tmp_path):
@@ -72,11 +73,11 @@ def test_optuna_lr_search_scores_failed_trials_as_inf(tmp_path):
     for trial, row in zip(trials, rows):
         assert 1e-5 <= trial.params["optim.lr"] <= 1e-2
         if trial.params["nonfinite"] == "bogus":
-            assert trial.value == math.inf and row["status"] == "failed" and "nonfinite='bogus'" in row["error"]
+            assert trial.value == math.inf and row["status"] == "invalid_config" and "nonfinite='bogus'" in row["error"]
         else:
             assert math.isfinite(trial.value) and row["status"] == "completed"
             assert float(row["objective"]) == pytest.approx(trial.value)  # the validation error train() returned
-    assert {r["status"] for r in rows} == {"completed", "failed"}
+    assert {r["status"] for r in rows} == {"completed", "invalid_config"}
     best = (tmp_path / "optimization_results.yaml").read_text()
     assert f"best_value: {min(t.value for t in trials)}" in best
 

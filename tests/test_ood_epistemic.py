@@ -163,6 +163,7 @@ def test_sweep_dir_takes_last_ckpt_of_finished_runs_and_not_the_evaluated_run(tm
     finished = write_run(sweep / "1_6D_seed1", rotated_copy(base, 20), {**data, "seed": 1})
     write_run(sweep / "2_6D_seed2", tiny(), {**data, "seed": 2}, status="failed")
     write_run(sweep / "3_6D_seed3", tiny(), {**data, "seed": 3}, status=None)  # still running
+    write_run(sweep / "5_6D_seed5", tiny(), {**data, "seed": 5}, status="invalid_config")  # a resume with a typo
     (sweep / "4_6D_seed4").mkdir()
     assert sweep_checkpoints(sweep) == [evaluated, finished]
     # eval.py on the run's best checkpoint: the run's last.ckpt is the same model, not a second member.

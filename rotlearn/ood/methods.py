@@ -22,6 +22,7 @@ from torch import nn
 
 from rotlearn.artifacts import CONFIG_FILE, digest, read_config, read_metrics
 from rotlearn.config_schema import AUTOENCODER_WIDTHS, SCHEMAS, AeOptions, EnsembleOptions, McDropoutOptions
+from rotlearn.errors import FAILURE_STATUSES, UnknownOptionError
 from rotlearn.ood.metrics import quantile_threshold
 from rotlearn.registry import Registry
 from rotlearn.representations import belief_representations
@@ -334,14 +335,14 @@ def sweep_checkpoints(sweep_dir: Path) -> list[Path]:
     """``<run>/checkpoints/last.ckpt`` of each finished run of a multirun directory, in name order.
 
     A run is a folder with ``config.yaml``; it is finished when it has that checkpoint and a
-    ``metrics.json`` that is not ``status: failed``. Others are skipped with a warning.
+    ``metrics.json`` that is not a failure record (``status`` failed or invalid_config). Others are skipped with a warning.
     """
     if not sweep_dir.is_dir():
         raise FileNotFoundError(f"ood.sweep_dir={str(sweep_dir)!r} is not a directory")
     found = []
     for run in sorted(p for p in sweep_dir.iterdir() if (p / CONFIG_FILE).is_file()):
         metrics = read_metrics(run)
-        if not (run / LAST_CHECKPOINT).is_file() or metrics is None or metrics.get("status") == "failed":
+        if not (run / LAST_CHECKPOINT).is_file() or metrics is None or metrics.get("status") in FAILURE_STATUSES:
             log.warning("ood.sweep_dir: skipping %s (not a finished run with %s)", run, LAST_CHECKPOINT)
             continue
         found.append(run / LAST_CHECKPOINT)
@@ -593,7 +594,7 @@ class AnyRule(OODMethod):
     def __init__(self, methods: list[str] | None = None, **options: Any):
         unknown = sorted(set(options) - set(OOD_METHODS.names()))
         if unknown:
-            raise TypeError(f"OOD method 'any' has no option {', '.join(map(repr, unknown))}; its options: q, "
+            raise UnknownOptionError(f"OOD method 'any' has no option {', '.join(map(repr, unknown))}; its options: q, "
                             f"methods, and one per method ({', '.join(OOD_METHODS.names())})")
         self.members: list[OODMethod] = []
         if methods is not None:

@@ -107,7 +107,9 @@ class ImageDataConfig:
     corruption: Any = "erase"         # erase, noise, blur, brightness, contrast, jpeg, occlusion, swap; a list cycles
     severity: int = 3                 # 1 mild ... 5 strong (docs/datasets.md); erase at 3 is the paper's
     seed: int = 0                     # seeds the shuffling and the corruption
-    ood_fit_pairs: Optional[int] = None  # OOD methods fit on this many training pairs, evenly spaced; null: all
+    ood_fit_pairs: Optional[int] = None  # OOD methods fit on this many pairs of their fitting set, evenly spaced; null: all
+    ood_fit_split: str = "train"      # OOD thresholds' fitting set: train (the training pairs) or val (the validation
+    #                                   split, which must be held out from training and test: e.g. a sequence of another scene)
 
 
 @dataclass

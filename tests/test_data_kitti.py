@@ -88,6 +88,26 @@ def test_val_seq_validates_on_a_sequence_held_out_from_training(tmp_path):
         dm(tmp_path / "k", tmp_path, val_seq="02")
 
 
+def test_ood_fit_split_val_fits_on_the_held_out_validation_sequence(tmp_path):
+    """data.ood_fit_split=val: the OOD fitting set is the validation sequence's pairs (every one, or
+    data.ood_fit_pairs of them evenly spread), never the training pairs; refused when validation is the test."""
+    R_w = write_kitti(tmp_path / "k", seqs=("00", "02", "05"), n_frames=7)
+    m = dm(tmp_path / "k", tmp_path, val_seq="05", ood_fit_split="val")
+    fit = torch.cat([b["target"] for b in m.ood_fit_dataloader()]).double()
+    expected = torch.from_numpy(np.stack([R_w["05"][k + 1].T @ R_w["05"][k] for k in range(6)]))
+    assert len(fit) == 6 and angular_distance_deg(fit, expected).max() < 1e-3
+    few = torch.cat([b["target"] for b in dm(tmp_path / "k", tmp_path, val_seq="05", ood_fit_split="val",
+                                             ood_fit_pairs=3).ood_fit_dataloader()]).double()
+    assert angular_distance_deg(few, expected[[0, 2, 5]]).max() < 1e-3  # round(linspace(0, 5, 3)): 0, 2 (2.5 to even), 5
+    train = torch.cat([b["target"] for b in dm(tmp_path / "k", tmp_path, val_seq="05").ood_fit_dataloader()])
+    assert len(train) == 12  # the default: sequence 02's pairs, both directions
+    with pytest.raises(ValueError, match="data.ood_fit_split=val fits the OOD thresholds on the validation split, "
+                                         "which here is a test split; set data.val_seq"):
+        dm(tmp_path / "k", tmp_path, ood_fit_split="val")
+    with pytest.raises(ValueError, match="data.ood_fit_split"):
+        dm(tmp_path / "k", tmp_path, val_seq="05", ood_fit_split="test")
+
+
 def test_default_train_seqs_are_the_papers_rest_and_grey_camera(tmp_path):
     write_kitti(tmp_path / "k", grey_too=True)
     m = build_datamodule("kitti", root=str(tmp_path / "k"), test_seq=5, image_size=8, camera="image_0")

@@ -360,6 +360,8 @@ class PairDataset(Dataset):
 #: ``data.corrupt_boxes``: erase draws a rectangle for each frame of a pair (the authors' code applies
 #: ``RandomErasing`` to each image), or one rectangle erased from both frames.
 CORRUPT_BOXES = ("independent", "shared")
+#: ``data.ood_fit_split`` options: the OOD thresholds' fitting set.
+OOD_FIT_SPLITS = ("train", "val")
 
 
 # --------------------------------------------------------------------------------------------------
@@ -409,6 +411,7 @@ class ImagePairDataModule(RotationDataModule):
         self.seed = int(o.seed)
         self.ood_fit_pairs = None if o.ood_fit_pairs is None else check_positive_int("data.ood_fit_pairs",
                                                                                       o.ood_fit_pairs)
+        self.ood_fit_split = check_choice("data.ood_fit_split", o.ood_fit_split, OOD_FIT_SPLITS)
         self._train: PairDataset | None = None
         self._val: PairDataset | None = None
         self._test_splits: dict[str, PairDataset] = {}
@@ -426,15 +429,26 @@ class ImagePairDataModule(RotationDataModule):
         self.setup()
         return self._loader(self._train, self.batch_size, shuffle=True)
 
+    def check_ood_fit_split(self, held_out_validation: bool, how: str) -> None:
+        """Refuse ``data.ood_fit_split=val`` unless the validation split is held out from training and test
+        (``held_out_validation``; ``how`` says how to make it so): thresholds fitted on the test split would
+        be chosen on the data they are judged on."""
+        if self.ood_fit_split == "val" and not held_out_validation:
+            raise ValueError(f"data.ood_fit_split=val fits the OOD thresholds on the validation split, which here is "
+                             f"a test split; {how}")
+
     def ood_fit_dataloader(self) -> DataLoader:
-        """The training pairs in order (what OOD methods fit their thresholds on); with ``data.ood_fit_pairs``
-        = n below their number N, the n pairs at ``round(linspace(0, N - 1, n))``, evenly spread over the
-        training sequences (fewer passes' worth of work for every method's fit, the same pairs every time)."""
+        """The OOD fitting set in order, what OOD methods fit their thresholds on: the training pairs
+        (``data.ood_fit_split=train``) or the validation split (``val``: a held-out sequence, e.g. of a
+        scene the training did not see, so that the thresholds are those of new scenes). With
+        ``data.ood_fit_pairs`` = n below its number N of pairs, the n pairs at ``round(linspace(0, N - 1, n))``,
+        evenly spread over the sequences (fewer passes' worth of work for every method's fit, the same pairs
+        every time)."""
         self.setup()
-        data: Dataset = self._train
-        n = len(self._train)
+        data: Dataset = self._train if self.ood_fit_split == "train" else self._val
+        n = len(data)
         if self.ood_fit_pairs is not None and self.ood_fit_pairs < n:
-            data = Subset(self._train, torch.linspace(0, n - 1, self.ood_fit_pairs).round().long().tolist())
+            data = Subset(data, torch.linspace(0, n - 1, self.ood_fit_pairs).round().long().tolist())
         return self._loader(data, self.eval_batch_size, shuffle=False)
 
     def train_fingerprint(self) -> str:

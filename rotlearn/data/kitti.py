@@ -211,6 +211,8 @@ class KittiDataModule(ImagePairDataModule):
         if self.image_size < 8:
             raise ValueError(f"data.image_size must be at least 8, got {o.image_size}")
         self.val_stride = check_positive_int("data.val_stride", o.val_stride)
+        self.check_ood_fit_split(self.val_seq is not None, "set data.val_seq to a sequence held out from training "
+                                                           "and test (e.g. \"10\")")
         self.grey = self.camera in ("image_0", "image_1")
         self.preprocess = Preprocess(self.image_size, self.grey, mode="stretch")
         c = self.preprocess.channels

@@ -199,6 +199,8 @@ class MavDataModule(ImagePairDataModule):
         if not self.test_split_list:
             raise ValueError("data.test_splits is empty")
         self.val_split = str(o.val_split) if o.val_split is not None else self.test_split_list[0]
+        self.check_ood_fit_split(self.val_split not in (self.train_split, *self.test_split_list),
+                                 "set data.val_split to a split that is neither data.train_split nor a test split")
         self.test_fraction = check_range("data.test_fraction", o.test_fraction, 0.0, 1.0, low_open=True, high_open=True)
         self.pose_file = str(o.pose_file)
         self.tolerance_ns = int(round(check_range("data.match_tolerance_ms", o.match_tolerance_ms, 0.0, float("inf")) * 1e6))

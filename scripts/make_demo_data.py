@@ -38,8 +38,12 @@ and ground above and below; ``mosaic`` is the sequence's mosaic (the tile order 
 wrapped so. ``--test-panorama FILE``: the held-out sequences (``--test-seqs``, ``--mav-test-seqs``)
 view FILE. A panorama takes no random draws, so every other sequence is byte for byte that of the
 run with any other or no ``--test-panorama``; FILE may not be a ``--panorama`` file (or, with
-``mosaic``, a photograph), the same bytes or pixels. Each layout gets a ``scenes.json`` naming each
-sequence's panorama (file name and sha256, or its mosaic's photographs).
+``mosaic``, a photograph), the same bytes or pixels. ``--val-panorama FILE``: the validation sequences
+(``--val-seqs``, default 10; ``--mav-val-seqs``, default none), disjoint from the held-out ones, view
+FILE, a scene new to the training and test sequences; every other sequence is again byte for byte
+unchanged, so roots made with the same ``--val-panorama`` and other ``--test-panorama`` files share
+their training and validation sequences. Each layout gets a ``scenes.json`` naming each sequence's
+panorama (file name and sha256, or its mosaic's photographs) and role (train, val or test).
 
 Trajectories (``--trajectory``, ``--mav-trajectory`` for EuRoC): ``random`` is the walk above;
 ``car`` (:func:`car_orientations`) and ``drone`` (:func:`drone_orientations`) are smooth, their yaw
@@ -65,6 +69,8 @@ Usage::
     python scripts/make_demo_data.py --out demo_scenes --test-images DIR   # test sequence 00 shows DIR only
     python scripts/make_demo_data.py --out demo_pano --panorama mosaic --trajectory car --mav-trajectory drone \
         --test-panorama FILE                                  # rotating in wrapped mosaics; 00 views FILE
+    python scripts/make_demo_data.py --out demo_pano --panorama mosaic --trajectory car \
+        --val-panorama VAL --test-panorama FILE              # and 10 views VAL
 
 KITTI: sequences 00, 02, 05, 06, 07, 08, 09, 10 (the paper's), ``image_2`` colour and ``image_0``
 grey, ``times.txt`` and ``poses/NN.txt`` (3x4 camera-to-world, translation 0).
@@ -180,28 +186,33 @@ def photograph_list(order: list[int], files: list[Path]) -> list[dict]:
                   key=lambda d: (d["file"], d["sha256"]))
 
 
+def role(seq: str, held_out: tuple[str, ...], val_seqs: tuple[str, ...] = ()) -> str:
+    """The role of ``seq`` in ``scenes.json``: "test" (held out), "val" or "train"."""
+    return "test" if seq in held_out else "val" if seq in val_seqs else "train"
+
+
 def scenes_manifest(orders: dict[str, list[int]], held_out: tuple[str, ...], files: list[Path],
                     test_files: list[Path], **info) -> dict:
-    """``scenes.json``: ``info``, the held-out sequences, and per sequence the photographs of its mosaic
-    (:func:`photograph_list`)."""
-    sequences = {seq: {"held_out": seq in held_out, "photographs": photograph_list(
+    """``scenes.json``: ``info``, the held-out sequences, and per sequence its role (:func:`role`) and the
+    photographs of its mosaic (:func:`photograph_list`)."""
+    sequences = {seq: {"role": role(seq, held_out), "held_out": seq in held_out, "photographs": photograph_list(
         order, test_files if seq in held_out else files)} for seq, order in orders.items()}
     return {**info, "held_out": list(held_out), "sequences": sequences}
 
 
 def panorama_manifest(sources: dict[str, Path | None], orders: dict[str, list[int]], held_out: tuple[str, ...],
-                      files: list[Path], **info) -> dict:
-    """``scenes.json`` of a panorama run: ``info``, the held-out sequences, and per sequence its panorama,
-    ``{"file": name, "sha256": of the file}``, or, for a source None, ``"mosaic"`` and the photographs of
-    the sequence's mosaic of ``files`` (:func:`photograph_list`)."""
+                      val_seqs: tuple[str, ...], files: list[Path], **info) -> dict:
+    """``scenes.json`` of a panorama run: ``info``, the held-out (test) and the validation sequences, and per
+    sequence its role (:func:`role`) and panorama, ``{"file": name, "sha256": of the file}``, or, for a
+    source None, ``"mosaic"`` and the photographs of the sequence's mosaic of ``files`` (:func:`photograph_list`)."""
     sequences = {}
     for seq, source in sources.items():
-        sequences[seq] = {"held_out": seq in held_out}
+        sequences[seq] = {"role": role(seq, held_out, val_seqs), "held_out": seq in held_out}
         if source is None:
             sequences[seq].update(panorama="mosaic", photographs=photograph_list(orders[seq], files))
         else:
             sequences[seq]["panorama"] = {"file": source.name, "sha256": file_sha256(source)}
-    return {**info, "held_out": list(held_out), "sequences": sequences}
+    return {**info, "held_out": list(held_out), "val_seqs": list(val_seqs), "sequences": sequences}
 
 
 def expose(tile: np.ndarray, mean: float, std: float) -> np.ndarray:
@@ -384,11 +395,18 @@ def panorama_views(scene: np.ndarray, R_w: np.ndarray, width: int, height: int, 
                            view_hfov_deg)
 
 
-def panorama_source(s: int, seq: str, held_out: tuple[str, ...], panoramas: Sequence[Source],
-                    test_panorama: Source) -> Source:
-    """The panorama of sequence number ``s`` (named ``seq``): ``test_panorama`` if it is held out, else
-    ``panoramas[s % len(panoramas)]`` (the held-out sequences keep their places in the cycle)."""
-    return test_panorama if seq in held_out else panoramas[s % len(panoramas)]
+def panorama_source(s: int, seq: str, panoramas: Sequence[Source], held: dict[str, Source]) -> Source:
+    """The panorama of sequence number ``s`` (named ``seq``): ``held[seq]`` if it is held out (a test or a
+    validation sequence), else ``panoramas[s % len(panoramas)]`` (the held-out sequences keep their places
+    in the cycle)."""
+    return held[seq] if seq in held else panoramas[s % len(panoramas)]
+
+
+def held_sources(held_out: tuple[str, ...], test_source: Source, val_seqs: tuple[str, ...],
+                 val_source: Source) -> dict[str, Source]:
+    """{sequence: what it views} of the held-out sequences: ``test_source`` for ``held_out``, ``val_source``
+    for ``val_seqs`` (:func:`panorama_source`)."""
+    return {**dict.fromkeys(held_out, test_source), **dict.fromkeys(val_seqs, val_source)}
 
 
 def smooth_noise(n: int, rng: np.random.Generator, sigma: float) -> np.ndarray:
@@ -543,6 +561,7 @@ def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
                 test_images: Sequence[np.ndarray] = (), held_out: tuple[str, ...] = (),
                 test_rng: np.random.Generator | None = None, trajectory: str = "random",
                 panoramas: Sequence[np.ndarray | None] = (), test_panorama: np.ndarray | None = None,
+                val_seqs: tuple[str, ...] = (), val_panorama: np.ndarray | None = None,
                 panorama_vfov_deg: float = PHOTO_VFOV_DEG, motion_blur: float = 0.0, exposure_drift: float = 0.0,
                 effects_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
     """KITTI layout. ``grid`` = (cols, rows) of the mosaic: with small tiles every view holds several
@@ -551,17 +570,19 @@ def write_kitti(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
     ``images`` only. Returns each sequence's tile order (indices into its images).
 
     With ``panoramas`` (RGB images, None for the sequence's own mosaic) every sequence views a panorama
-    (:func:`panorama_source`; the held-out ones ``test_panorama``), with ``exposure`` applied to the
-    photographs (a mosaic's tiles, a file's image) and ``panorama_vfov_deg`` to their wrap. ``trajectory``:
-    :func:`orientations`; ``motion_blur``, ``exposure_drift`` and ``effects_rng``: :func:`camera_effects`."""
+    (:func:`panorama_source`; the held-out ones ``test_panorama``, the ``val_seqs`` ``val_panorama``), with
+    ``exposure`` applied to the photographs (a mosaic's tiles, a file's image) and ``panorama_vfov_deg`` to
+    their wrap. ``trajectory``: :func:`orientations`; ``motion_blur``, ``exposure_drift`` and
+    ``effects_rng``: :func:`camera_effects`."""
     (out / "poses").mkdir(parents=True, exist_ok=True)
     K = intrinsics(width, height, 50.0)
+    held = held_sources(held_out, test_panorama, val_seqs, val_panorama)
     orders = {}
     for s, seq in enumerate(KITTI_SEQUENCES):
         R_w = orientations(trajectory, n_frames, rng, yaw_step_deg, free_yaw=bool(panoramas))
         orders[seq] = scene_order(seq, len(images), rng, grid[0] * grid[1], () if panoramas else held_out,
                                   len(test_images), test_rng)
-        source = panorama_source(s, seq, held_out, panoramas, test_panorama) if panoramas else None
+        source = panorama_source(s, seq, panoramas, held) if panoramas else None
         if source is not None:
             scene = source if exposure is None else expose(source, *exposure)
         else:
@@ -644,6 +665,7 @@ def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
                 test_images: Sequence[np.ndarray] = (), held_out: tuple[str, ...] = (),
                 test_rng: np.random.Generator | None = None, trajectory: str = "random",
                 panoramas: Sequence[np.ndarray | None] = (), test_panorama: np.ndarray | None = None,
+                val_seqs: tuple[str, ...] = (), val_panorama: np.ndarray | None = None,
                 panorama_vfov_deg: float = PHOTO_VFOV_DEG, motion_blur: float = 0.0, exposure_drift: float = 0.0,
                 effects_rng: np.random.Generator | None = None) -> dict[str, list[int]]:
     """EuRoC layout (grey frames); the other arguments and the return value as in :func:`write_kitti`
@@ -651,12 +673,13 @@ def write_euroc(out: Path, images: list[np.ndarray], n_frames: int, rng: np.rand
     R_bs = T_BS[:3, :3]
     t0 = 1403636579763555584
     K = intrinsics(width, height, 60.0)
+    held = held_sources(held_out, test_panorama, val_seqs, val_panorama)
     orders = {}
     for s, seq in enumerate(EUROC_SEQUENCES):
         R_wc = orientations(trajectory, n_frames, rng, yaw_step_deg, free_yaw=bool(panoramas))
         orders[seq] = scene_order(seq, len(images), rng, 4 * 3, () if panoramas else held_out,
                                   len(test_images), test_rng)
-        source = panorama_source(s, seq, held_out, panoramas, test_panorama) if panoramas else None
+        source = panorama_source(s, seq, panoramas, held) if panoramas else None
         scene = source if source is not None else tile_mosaic(test_images if seq in held_out else images, orders[seq])
         if panoramas:
             frames = panorama_views(scene, R_wc, width, height, 60.0, panorama_vfov_deg, grey=True)
@@ -700,7 +723,7 @@ def sequence_list(p: argparse.ArgumentParser, option: str, value: str, valid: tu
     """``value`` (comma-separated names, '' for none) as a tuple in ``valid``'s order; at least one of
     ``valid`` must be left out."""
     names = [v.strip() for v in value.split(",") if v.strip()]
-    if option == "--test-seqs":
+    if option in ("--test-seqs", "--val-seqs"):
         names = [n.zfill(2) if n.isdigit() else n for n in names]  # 0 -> 00
     for n in names:
         if n not in valid:
@@ -742,6 +765,16 @@ def main() -> None:
     p.add_argument("--test-panorama", default=None, metavar="FILE",
                    help="with --panorama: the --test-seqs (default 00) and --mav-test-seqs sequences view FILE; "
                         "every other sequence is byte for byte as without the option")
+    p.add_argument("--val-panorama", default=None, metavar="FILE",
+                   help="with --panorama: the --val-seqs (default 10) and --mav-val-seqs sequences view FILE, a "
+                        "validation scene new to the others; every other sequence is byte for byte as without the "
+                        "option")
+    p.add_argument("--val-seqs", default=None, metavar="LIST",
+                   help="with --val-panorama: comma-separated KITTI validation sequences, disjoint from --test-seqs "
+                        "(default 10, as data.val_seq; '' for none)")
+    p.add_argument("--mav-val-seqs", default=None, metavar="LIST",
+                   help="with --val-panorama: comma-separated EuRoC validation flights, disjoint from "
+                        "--mav-test-seqs (default none)")
     p.add_argument("--panorama-vfov", type=float, default=None, metavar="DEG",
                    help=f"with --panorama: latitude span of a wrapped photograph (default {PHOTO_VFOV_DEG:g}), "
                         "in [5, 175]")
@@ -795,9 +828,10 @@ def main() -> None:
                                               ("--mav-yaw-step", a.mav_yaw_step, "EuRoC", mav_trajectory)):
         if value is not None and trajectory != "random":
             p.error(f"{option} is the random walk's step, and the {layout} trajectory is {trajectory!r}")
-    panorama_names, panorama_files, panoramas, test_panorama = [], [], [], None
+    panorama_names, panorama_files, panoramas, test_panorama, val_panorama = [], [], [], None, None
     if a.panorama is None:
-        for option, value in (("--test-panorama", a.test_panorama), ("--panorama-vfov", a.panorama_vfov)):
+        for option, value in (("--test-panorama", a.test_panorama), ("--val-panorama", a.val_panorama),
+                              ("--panorama-vfov", a.panorama_vfov)):
             if value is not None:
                 p.error(f"{option} needs --panorama (the panoramas of the other sequences)")
     else:
@@ -816,6 +850,8 @@ def main() -> None:
         panoramas = [None if f is None else read_option_image(p, "--panorama", f) for f in panorama_files]
         if a.test_panorama is not None:
             test_panorama = read_option_image(p, "--test-panorama", Path(a.test_panorama))
+        if a.val_panorama is not None:
+            val_panorama = read_option_image(p, "--val-panorama", Path(a.val_panorama))
     held_option = ("--test-images" if a.test_images is not None else
                    "--test-panorama" if a.test_panorama is not None else None)
     if held_option is None and (a.test_seqs is not None or a.mav_test_seqs is not None):
@@ -827,50 +863,74 @@ def main() -> None:
         kitti_held_out = euroc_held_out = ()
     elif not kitti_held_out and not euroc_held_out:
         p.error(f"{held_option} holds out nothing: --test-seqs is empty and --mav-test-seqs names no flight")
+    if a.val_panorama is None and (a.val_seqs is not None or a.mav_val_seqs is not None):
+        p.error("--val-seqs and --mav-val-seqs need --val-panorama FILE (what the validation sequences view)")
+    kitti_val = sequence_list(p, "--val-seqs", "10" if a.val_seqs is None else a.val_seqs, KITTI_SEQUENCES)
+    euroc_val = sequence_list(p, "--mav-val-seqs", a.mav_val_seqs or "", EUROC_SEQUENCES)
+    if a.val_panorama is None:
+        kitti_val = euroc_val = ()
+    elif not kitti_val and not euroc_val:
+        p.error("--val-panorama holds out nothing: --val-seqs is empty and --mav-val-seqs names no flight")
+    for val_option, test_option, val, test, valid in (
+            ("--val-seqs", "--test-seqs", kitti_val, kitti_held_out, KITTI_SEQUENCES),
+            ("--mav-val-seqs", "--mav-test-seqs", euroc_val, euroc_held_out, EUROC_SEQUENCES)):
+        if set(val) & set(test):
+            p.error(f"{val_option} and {test_option} share {', '.join(v for v in val if v in test)}: a sequence "
+                    "validates or tests, not both")
+        if set(valid) <= set(val) | set(test):
+            p.error(f"{val_option} and {test_option} hold out every sequence together: at least one must train")
     kitti_images, euroc_images = load_images(a.images, leave_out=FINE_TEXTURES), load_images(a.images)
     test_files, test_images = [], []
     if a.test_images is not None:
         test_files, test_images = image_files(a.test_images), load_images(a.test_images)
         # Against all of the normal photographs, the pure textures too: the EuRoC flights show them.
         check_disjoint(test_files, test_images, image_files(a.images), euroc_images)
+    # A held-out panorama against the panorama files and, where a sequence views its mosaic, all of the
+    # normal photographs; the validation panorama against the test panorama too.
+    files = [f for f in panorama_files if f is not None]
+    images = [img for img in panoramas if img is not None]
+    if None in panorama_files:
+        files, images = files + image_files(a.images), images + euroc_images
     if test_panorama is not None:
-        # Against the panorama files and, where a sequence views its mosaic, all of the normal photographs.
-        files = [f for f in panorama_files if f is not None]
-        images = [img for img in panoramas if img is not None]
-        if None in panorama_files:
-            files, images = files + image_files(a.images), images + euroc_images
         copy = find_copy(Path(a.test_panorama), test_panorama, files, images)
         if copy is not None:
             p.error(f"--test-panorama: {a.test_panorama} is also shown by the other sequences ({copy[0]}, the same "
                     f"{copy[1]}); a held-out panorama must be new to them")
+        files, images = files + [Path(a.test_panorama)], images + [test_panorama]
+    if val_panorama is not None:
+        copy = find_copy(Path(a.val_panorama), val_panorama, files, images)
+        if copy is not None:
+            p.error(f"--val-panorama: {a.val_panorama} is also shown by the other sequences ({copy[0]}, the same "
+                    f"{copy[1]}); the validation panorama must be new to the training and test sequences")
     out = Path(a.out)
-    views = {"panoramas": panoramas, "test_panorama": test_panorama, "motion_blur": a.motion_blur,
-             "panorama_vfov_deg": PHOTO_VFOV_DEG if a.panorama_vfov is None else a.panorama_vfov,
-             "exposure_drift": a.exposure_drift}
+    views = {"panoramas": panoramas, "test_panorama": test_panorama, "val_panorama": val_panorama,
+             "motion_blur": a.motion_blur, "exposure_drift": a.exposure_drift,
+             "panorama_vfov_deg": PHOTO_VFOV_DEG if a.panorama_vfov is None else a.panorama_vfov}
     # Each layout draws from its own stream, so that the KITTI options leave the EuRoC data as it is; the
     # held-out mosaics from two more, so that they leave the other sequences as they are; the exposure
     # drift from two more, so that the options before it leave the orientations and mosaics as they are.
     orders = write_kitti(out / "kitti", kitti_images, a.frames, np.random.default_rng(a.seed),
                          yaw_step_deg=2.0 if a.yaw_step is None else a.yaw_step, flat_fraction=a.flat_fraction,
                          grid=grid, exposure=exposure, test_images=test_images, held_out=kitti_held_out,
-                         test_rng=np.random.default_rng([a.seed, 2]), trajectory=a.trajectory,
+                         val_seqs=kitti_val, test_rng=np.random.default_rng([a.seed, 2]), trajectory=a.trajectory,
                          effects_rng=np.random.default_rng([a.seed, 4]), **views)
     mav_orders = write_euroc(out / "euroc", euroc_images, a.mav_frames, np.random.default_rng([a.seed, 1]),
                              yaw_step_deg=8.0 if a.mav_yaw_step is None else a.mav_yaw_step, test_images=test_images,
-                             held_out=euroc_held_out, test_rng=np.random.default_rng([a.seed, 3]),
+                             held_out=euroc_held_out, val_seqs=euroc_val, test_rng=np.random.default_rng([a.seed, 3]),
                              trajectory=mav_trajectory, effects_rng=np.random.default_rng([a.seed, 5]), **views)
     # A layout without panoramas or held-out sequences is as without the options, with no scenes.json.
     test_file = None if a.test_panorama is None else Path(a.test_panorama)
-    for layout, sequences, held_out, seq_orders, files in (
-            ("kitti", KITTI_SEQUENCES, kitti_held_out, orders, image_files(a.images, FINE_TEXTURES)),
-            ("euroc", EUROC_SEQUENCES, euroc_held_out, mav_orders, image_files(a.images))):
+    val_file = None if a.val_panorama is None else Path(a.val_panorama)
+    for layout, sequences, held_out, val, seq_orders, files in (
+            ("kitti", KITTI_SEQUENCES, kitti_held_out, kitti_val, orders, image_files(a.images, FINE_TEXTURES)),
+            ("euroc", EUROC_SEQUENCES, euroc_held_out, euroc_val, mav_orders, image_files(a.images))):
         info = {"seed": a.seed, "images": a.images or "scikit-image"}
         if panoramas:
-            sources = {seq: panorama_source(s, seq, held_out, panorama_files, test_file)
-                       for s, seq in enumerate(sequences)}
-            manifest = panorama_manifest(sources, seq_orders, held_out, files, **info, panorama=panorama_names,
-                                         test_panorama=a.test_panorama)
-            what = f"panoramas of {', '.join(panorama_names)}"
+            held = held_sources(held_out, test_file, val, val_file)
+            sources = {seq: panorama_source(s, seq, panorama_files, held) for s, seq in enumerate(sequences)}
+            manifest = panorama_manifest(sources, seq_orders, held_out, val, files, **info, panorama=panorama_names,
+                                         test_panorama=a.test_panorama, val_panorama=a.val_panorama)
+            what = f"panoramas of {', '.join(panorama_names)}; validation: {', '.join(val) or 'none'}"
         elif held_out:
             manifest = scenes_manifest(seq_orders, held_out, files, test_files, **info, test_images=a.test_images)
             what = f"{len(test_files)} photographs in {a.test_images}"

@@ -347,6 +347,47 @@ def test_training_sequences_do_not_depend_on_the_test_panorama(demo, tmp_path, m
     assert {p.parts[:3] for p in a if a[p] != none[p] and p.name != "scenes.json"} == changed
 
 
+def changed_sequences(a, b):
+    """The (layout, ..., sequence) folders whose files differ between the contents ``a`` and ``b`` (scenes.json
+    aside), after checking that every frame there differs and that the poses and timestamps do not."""
+    assert set(a) == set(b)
+    changed = {p.parts[:3] for p in a if a[p] != b[p] and p.name != "scenes.json"}
+    assert all(a[p] != b[p] for p in a if p.suffix == ".png" and p.parts[:3] in changed)
+    assert all(a[p] == b[p] for p in a if p.suffix == ".txt" or "groundtruth" in str(p))
+    return changed
+
+
+def test_the_validation_panorama_changes_only_the_validation_sequences(demo, tmp_path, monkeypatch):
+    cell, motorcycle = skimage_photo(demo, "cell.png"), skimage_photo(demo, "motorcycle_left.png")
+    other = smooth_photo(tmp_path / "other.png", 0)
+    common = ["--panorama", "mosaic", "--trajectory", "car", "--mav-trajectory", "drone", "--exposure-drift", 0.3,
+              "--mav-test-seqs", "transition_01", "--frames", 3, "--mav-frames", 5]
+    val = ["--val-panorama", cell, "--mav-val-seqs", "indoor_01"]
+    roots = {}
+    for name, args in (("train", ["--test-panorama", motorcycle]), ("a", [*val, "--test-panorama", motorcycle]),
+                       ("b", [*val, "--test-panorama", other])):
+        make(demo, monkeypatch, "--out", tmp_path / name, *common, *args)
+        roots[name] = contents(tmp_path / name)
+    # --val-panorama leaves the training and test sequences as they are; the test panorama leaves the
+    # training and validation sequences as they are.
+    val_dirs = {("kitti", "sequences", "10"), ("euroc", "indoor_01", "mav0")}
+    test_dirs = {("kitti", "sequences", "00"), ("euroc", "transition_01", "mav0")}
+    assert changed_sequences(roots["train"], roots["a"]) == val_dirs
+    assert changed_sequences(roots["a"], roots["b"]) == test_dirs
+
+    sha = hashlib.sha256(cell.read_bytes()).hexdigest()
+    for layout, test, validation in (("kitti", "00", "10"), ("euroc", "transition_01", "indoor_01")):
+        m = json.loads((tmp_path / "a" / layout / "scenes.json").read_text())
+        assert m["val_panorama"] == str(cell) and m["val_seqs"] == [validation] and m["held_out"] == [test]
+        assert m["sequences"][validation]["panorama"] == {"file": "cell.png", "sha256": sha}
+        roles = {seq: e["role"] for seq, e in m["sequences"].items()}
+        assert roles == {seq: "test" if seq == test else "val" if seq == validation else "train" for seq in roles}
+        assert [seq for seq, e in m["sequences"].items() if e["held_out"]] == [test]  # held_out: the test ones
+        plain = json.loads((tmp_path / "train" / layout / "scenes.json").read_text())
+        assert plain["val_panorama"] is None and plain["val_seqs"] == []
+        assert {e["role"] for seq, e in plain["sequences"].items() if seq != test} == {"train"}
+
+
 def test_car_turns_gently_and_mostly_in_yaw_the_drone_on_all_axes(demo):
     def stats(R):
         v = np.abs(demo.rotation_vectors_deg(R[1:].transpose(0, 2, 1) @ R[:-1]))
@@ -424,11 +465,40 @@ def test_motion_blur_follows_the_flow_and_exposure_drifts_smoothly(demo):
      "--yaw-step is the random walk's step, and the KITTI trajectory is 'car'"),
     (["--panorama", "mosaic", "--test-panorama", "{tmp}/p.png", "--test-seqs", ""],
      "--test-panorama holds out nothing"),
+    (["--val-panorama", "{tmp}/p.png"], "--val-panorama needs --panorama"),
+    (["--panorama", "mosaic", "--val-seqs", "10"], "--val-seqs and --mav-val-seqs need --val-panorama FILE"),
+    (["--panorama", "mosaic", "--mav-val-seqs", "indoor_01"], "--val-seqs and --mav-val-seqs need --val-panorama"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/missing.png"],
+     "--val-panorama: {tmp}/missing.png is not a file"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/text.png"], "--val-panorama: {tmp}/text.png cannot be decoded"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--val-seqs", "3"],
+     "--val-seqs: '03' is not one of the demo sequences"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--mav-val-seqs", "indoor"],
+     "--mav-val-seqs: 'indoor' is not one of the demo sequences"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--val-seqs", "0,2,5,6,7,8,9,10"],
+     "--val-seqs holds out every sequence"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--val-seqs", ""], "--val-panorama holds out nothing"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--test-panorama", "{tmp}/q.png", "--val-seqs", "0,10"],
+     "--val-seqs and --test-seqs share 00: a sequence validates or tests, not both"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--test-panorama", "{tmp}/q.png", "--mav-test-seqs",
+      "indoor_01", "--mav-val-seqs", "indoor_01"], "--mav-val-seqs and --mav-test-seqs share indoor_01"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--test-panorama", "{tmp}/q.png", "--test-seqs",
+      "0,2,5,6", "--val-seqs", "7,8,9,10"], "--val-seqs and --test-seqs hold out every sequence together"),
+    (["--panorama", "mosaic", "--val-panorama", "{tmp}/p.png", "--test-panorama", "{tmp}/q.png", "--mav-test-seqs",
+      "indoor_01,outdoor_01", "--mav-val-seqs", "transition_01"],
+     "--mav-val-seqs and --mav-test-seqs hold out every sequence together"),
+    (["--panorama", "{tmp}/p.png", "--val-panorama", "{tmp}/copy.png"],
+     "--val-panorama: {tmp}/copy.png is also shown by the other sequences ({tmp}/p.png, the same file content)"),
+    (["--panorama", "mosaic", "--val-panorama", "{coffee}"], "--val-panorama: {coffee} is also shown"),
+    (["--panorama", "mosaic", "--test-panorama", "{tmp}/q.png", "--val-panorama", "{tmp}/resaved.png"],
+     "--val-panorama: {tmp}/resaved.png is also shown by the other sequences ({tmp}/q.png, the same pixels)"),
 ])
 def test_panorama_options_are_checked(demo, tmp_path, monkeypatch, capsys, args, message):
     (tmp_path / "text.png").write_text("not an image")
     smooth_photo(tmp_path / "p.png", 0)
     shutil.copy(tmp_path / "p.png", tmp_path / "copy.png")
+    cv2.imwrite(str(tmp_path / "resaved.png"), cv2.imread(str(smooth_photo(tmp_path / "q.png", 1))),
+                [cv2.IMWRITE_PNG_COMPRESSION, 0])  # q's pixels in other bytes
     fill = {"tmp": tmp_path, "coffee": skimage_photo(demo, "coffee.png")}
     with pytest.raises(SystemExit):
         make(demo, monkeypatch, "--out", tmp_path / "never_written", *(a.format(**fill) for a in args))

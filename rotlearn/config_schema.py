@@ -292,6 +292,7 @@ class AllConfig:
 
     name: str = "all"
     q: Any = None                     # null: each method's own q; else this q for every method
+    methods: Optional[List[str]] = None  # null: every method that applies; else only these (each must apply)
     dt: DtOptions = field(default_factory=DtOptions)
     entropy: EntropyOptions = field(default_factory=EntropyOptions)
     ae: AeOptions = field(default_factory=AeOptions)

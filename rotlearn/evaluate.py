@@ -46,6 +46,8 @@ from rotlearn.artifacts import (
     write_test_errors,
 )
 from rotlearn.calibration import check_calibration, fit_temperature
+from rotlearn.config_schema import SCHEMAS, DtOptions
+from rotlearn.errors import UnknownNameError
 from rotlearn.metrics import calibration_curve, calibration_error, error_summary
 from rotlearn.module import HDR_SAMPLES, RotationModule
 from rotlearn.ood import (
@@ -86,7 +88,8 @@ def parse_quantiles(q: Any, key: str = "ood.q") -> list[float]:
 
 def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
                       datamodule) -> list[tuple[OODMethod, list[float]]]:
-    """The configured OOD methods with their quantiles; ``all`` picks every applicable method.
+    """The configured OOD methods with their quantiles; ``all`` picks every applicable method (or those
+    of ``ood.methods``, each of which must apply).
 
     Raises ``ValueError`` before any work if a named method cannot score this model or data. Under
     ``all``, the combination rule ``any`` (skipped unless ``ood.any.methods`` names its members) builds
@@ -97,10 +100,16 @@ def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
     if name == "none":
         return []
     if name == "all":
+        only = cfg.pop("methods", None)
+        unknown = sorted(set(only or ()) - set(OOD_METHODS.names()))
+        if unknown:
+            raise UnknownNameError(f"ood.methods: unknown OOD method {', '.join(map(repr, unknown))}; "
+                                   f"known: {', '.join(OOD_METHODS.names())}")
         chosen = []
-        for method_name in OOD_METHODS.names():
+        for method_name in (OOD_METHODS.names() if only is None else sorted(set(only))):
             opts = dict(cfg.get(method_name) or {})
-            q = parse_quantiles(cfg["q"] if cfg.get("q") is not None else opts.pop("q", 1.0), f"ood.{method_name}.q")
+            default_q = SCHEMAS["ood"][method_name].q  # the method's own default, as ood=<method> has it
+            q = parse_quantiles(cfg["q"] if cfg.get("q") is not None else opts.pop("q", default_q), f"ood.{method_name}.q")
             opts.pop("q", None)
             if method_name == "any":  # its members' options: the other methods' nodes, their own q left out
                 opts.update({m: {k: v for k, v in (cfg.get(m) or {}).items() if k != "q"}
@@ -109,11 +118,13 @@ def build_ood_methods(ood_cfg: DictConfig | dict | None, module: RotationModule,
             try:
                 method.check_compatible(module, datamodule)
             except ValueError as err:
+                if only is not None:  # named by the user: it must apply
+                    raise
                 log.info("ood=all: skipping %s (%s)", method_name, err)
                 continue
             chosen.append((method, q))
         return chosen
-    q = parse_quantiles(cfg.pop("q", 0.75))
+    q = parse_quantiles(cfg.pop("q", SCHEMAS["ood"][name].q if name in SCHEMAS["ood"] else DtOptions.q))
     method = build_ood_method(name, **cfg)
     method.check_compatible(module, datamodule)
     return [(method, q)]

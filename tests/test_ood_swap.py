@@ -47,3 +47,23 @@ def test_swap_needs_image_pairs():
 
     with pytest.raises(ValueError, match="ood=swap needs image pairs"):
         build_ood_method("swap").check_compatible(None, Data())
+
+
+def test_ood_all_with_methods_runs_only_those_and_each_must_apply():
+    from types import SimpleNamespace
+
+    from rotlearn.errors import UnknownNameError
+    from rotlearn.evaluate import build_ood_methods
+
+    module = torch.nn.Linear(1, 10)
+    module.rep = build_representation("A")
+    pairs_data = SimpleNamespace(name="kitti", input_shape=(6, 16, 16))
+    points = SimpleNamespace(name="synthetic", input_shape=(100, 3))
+    chosen = build_ood_methods({"name": "all", "methods": ["swap", "dt"], "dt": {"q": 0.5}}, module, pairs_data)
+    assert [(m.name, q) for m, q in chosen] == [("dt", [0.5]), ("swap", [0.75])]
+    everything = {m.name for m, _ in build_ood_methods({"name": "all", "ae": {"widths": [4]}}, module, pairs_data)}
+    assert {"dt", "entropy", "dt_band", "sharpness", "swap", "ae"} <= everything
+    with pytest.raises(ValueError, match="ood=swap needs image pairs"):
+        build_ood_methods({"name": "all", "methods": ["dt", "swap"]}, module, points)
+    with pytest.raises(UnknownNameError, match="unknown OOD method 'dtt'"):
+        build_ood_methods({"name": "all", "methods": ["dtt"]}, module, points)

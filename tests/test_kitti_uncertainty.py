@@ -29,7 +29,8 @@ def test_the_recipe_is_the_likelihood_trained_belief_with_thresholds_of_another_
     assert (c.rep.name, c.rep.concentration, c.loss.name, c.loss.chordal_weight) == ("A", "linear", "nll", 0.0)
     assert (c.data.val_seq, c.data.test_seq, c.data.ood_fit_split, c.data.corrupt_fraction) == ("10", "00", "val", 0.5)
     assert c.calibrate == "temperature" and c.ood.name == "all" and c.ood.dt.q == 0.75
-    assert {"dt", "swap", "sharpness"} <= set(c.ood.methods) and "ae" not in c.ood.methods
+    assert {"any", "dt", "swap", "sharpness"} <= set(c.ood.methods) and "ae" not in c.ood.methods
+    assert (list(c.ood.any.methods), c.ood.any.q) == (["dt", "swap"], 0.85)  # the recommended score
 
 
 @pytest.fixture(scope="module")
@@ -57,7 +58,7 @@ def test_a_tiny_run_fits_on_the_validation_scene_and_reports_every_score(three_s
     assert proc.returncode == 0, proc.stderr[-3000:]
     m = json.loads((run / "metrics.json").read_text())
     assert m["test_corrupted/corrupted_pct"] == pytest.approx(100 * 4 / 8)  # the second half of 8 pairs erased
-    for score in ("dt", "entropy", "dt_band", "sharpness", "swap"):
+    for score in ("any", "dt", "entropy", "dt_band", "sharpness", "swap"):
         for key in ("aurc", "eaurc", "spearman"):
             assert f"test/{score}/{key}" in m and f"test_corrupted/{score}/{key}" in m
         assert f"test_corrupted/{score}/auroc" in m

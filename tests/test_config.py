@@ -259,6 +259,20 @@ def check_belief_kitti_demo(c):
     assert (c["optim"]["lr"], demo["optim"]["lr"]) == (2e-3, 1e-3)
 
 
+def check_kitti_uncertainty(c):
+    """belief_kitti_demo's network and training; thresholds fitted on validation sequence 10 (another scene);
+    the recommended score any(dt, swap) at q = 0.85 beside every alternative, the autoencoder left out."""
+    belief = experiment("belief_kitti_demo")
+    assert c["model"] == belief["model"] and c["trainer"] == belief["trainer"] and c["optim"] == belief["optim"]
+    assert (c["rep"]["name"], c["rep"]["concentration"], c["loss"]["name"], c["loss"]["chordal_weight"]) == \
+        ("A", "linear", "nll", 0.0)
+    assert (c["data"]["val_seq"], c["data"]["test_seq"], c["data"]["ood_fit_split"], c["data"]["corrupt_fraction"]) == \
+        ("10", "00", "val", 0.5)
+    assert c["data"]["root"] == "demo_pano/motorcycle/kitti" and c["calibrate"] == "temperature"
+    assert c["ood"]["name"] == "all" and c["ood"]["methods"] == ["any", "dt", "entropy", "dt_band", "sharpness", "swap"]
+    assert (c["ood"]["any"]["methods"], c["ood"]["any"]["q"], c["ood"]["dt"]["q"]) == (["dt", "swap"], 0.85, 0.75)
+
+
 def check_kitti_table1(c):
     assert c["choices"]["data"] == "kitti" and c["model"]["name"] == "cnn" and c["hydra"]["mode"] == "MULTIRUN"
     assert swept(c, "data.test_seq") == ['"00"', '"02"', '"05"'] and swept(c, "rep") == ["quat", "6D", "A"]

@@ -1,5 +1,5 @@
-"""experiment=kitti_uncertainty: its settings, and a tiny version end to end on panorama data of three scenes
-(training, validation and test) written by scripts/make_demo_data.py."""
+"""experiment=kitti_uncertainty end to end, tiny, on panorama data of three scenes (training, validation and test)
+written by scripts/make_demo_data.py (its settings: tests/test_config.py check_kitti_uncertainty)."""
 import json
 import subprocess
 import sys
@@ -11,26 +11,6 @@ import torch
 from conftest import REPO, run_script
 from rotlearn.data import build_datamodule
 from rotlearn.module import RotationModule
-
-
-def compose(*overrides):
-    from hydra import compose as hydra_compose
-    from hydra import initialize_config_dir
-
-    import rotlearn.config_schema  # noqa: F401  (registers the schemas)
-
-    with initialize_config_dir(str(REPO / "conf"), version_base="1.3"):
-        return hydra_compose("train", overrides=list(overrides))
-
-
-def test_the_recipe_is_the_likelihood_trained_belief_with_thresholds_of_another_scene():
-    c, belief = compose("experiment=kitti_uncertainty"), compose("experiment=belief_kitti_demo")
-    assert c.model == belief.model and c.trainer == belief.trainer and c.optim == belief.optim
-    assert (c.rep.name, c.rep.concentration, c.loss.name, c.loss.chordal_weight) == ("A", "linear", "nll", 0.0)
-    assert (c.data.val_seq, c.data.test_seq, c.data.ood_fit_split, c.data.corrupt_fraction) == ("10", "00", "val", 0.5)
-    assert c.calibrate == "temperature" and c.ood.name == "all" and c.ood.dt.q == 0.75
-    assert {"any", "dt", "swap", "sharpness"} <= set(c.ood.methods) and "ae" not in c.ood.methods
-    assert (list(c.ood.any.methods), c.ood.any.q) == (["dt", "swap"], 0.85)  # the recommended score
 
 
 @pytest.fixture(scope="module")

@@ -273,6 +273,18 @@ def check_kitti_uncertainty(c):
     assert (c["ood"]["any"]["methods"], c["ood"]["any"]["q"], c["ood"]["dt"]["q"]) == (["dt", "swap"], 0.85, 0.75)
 
 
+def check_mav_uncertainty(c):
+    """kitti_uncertainty's recipe (rep, loss, lr, scores, fitting on validation) on mav_demo's network, whole flights as splits."""
+    kitti, demo = experiment("kitti_uncertainty"), experiment("mav_demo")
+    assert c["choices"]["data"] == "mav" and c["model"] == demo["model"] and c["trainer"] == demo["trainer"]
+    for key in ("rep", "loss", "optim", "ood", "calibrate"):
+        assert c[key] == kitti[key], key
+    assert c["data"]["splits"] == {"train": [{"seq": "outdoor_01"}], "val": [{"seq": "indoor_01"}],
+                                   "test": [{"seq": "transition_01"}]}
+    assert (c["data"]["train_split"], c["data"]["val_split"], c["data"]["test_splits"]) == ("train", "val", ["test"])
+    assert (c["data"]["ood_fit_split"], c["data"]["corrupt_fraction"], c["data"]["image_size"]) == ("val", 0.5, 64)
+
+
 def check_kitti_table1(c):
     assert c["choices"]["data"] == "kitti" and c["model"]["name"] == "cnn" and c["hydra"]["mode"] == "MULTIRUN"
     assert swept(c, "data.test_seq") == ['"00"', '"02"', '"05"'] and swept(c, "rep") == ["quat", "6D", "A"]

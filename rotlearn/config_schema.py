@@ -414,6 +414,19 @@ class PointNetConfig:
     dropout: float = 0.0            # dropout before each hidden head layer, [0, 1); 0: none (the paper)
 
 
+@dataclass
+class ResNetConfig:
+    """``model=resnet``: a torchvision ResNet trunk (one, shared by a pair's two frames), Linear-hidden, ReLU, Linear-out."""
+
+    name: str = "resnet"
+    depth: int = 18                 # 18 | 34 | 50: torchvision's resnet18, resnet34, resnet50
+    weights: str = "none"           # none (random) | imagenet (IMAGENET1K_V1 from torch.hub's cache) | PATH (a state dict file)
+    freeze_bn: bool = False         # BatchNorm layers in eval mode, their parameters frozen (small batches, pretrained trunks)
+    hidden: int = 512               # the head's hidden width
+    input_mean: float = KittiConfig.mean  # the inputs' normalisation (x / 255 - input_mean) / input_std, mapped to
+    input_std: float = KittiConfig.std    # ImageNet's inside; conf/model/resnet.yaml sets data.mean, data.std
+
+
 #: group -> {option: dataclass}, stored as ``schema/<group>/<option>``.
 SCHEMAS: dict[str, dict[str, type]] = {
     "data": {"synthetic": SyntheticConfig, "shapenet": ShapeNetConfig, "kitti": KittiConfig, "mav": MavConfig},
@@ -422,7 +435,7 @@ SCHEMAS: dict[str, dict[str, type]] = {
     "scheduler": SCHEDULER_SCHEMAS,
     "rep": {"A": ARep, "fisher": FisherRep, "euler": EulerRep},
     "loss": {"bingham": BinghamLossConfig, "nll": NLLLossConfig},
-    "model": {"cnn": CnnConfig, "pointnet": PointNetConfig},
+    "model": {"cnn": CnnConfig, "pointnet": PointNetConfig, "resnet": ResNetConfig},
 }
 
 

@@ -2,6 +2,7 @@
 from rotlearn.models import (
     cnn,  # noqa: F401  (registers "cnn")
     pointnet,  # noqa: F401  (registers "pointnet")
+    resnet,  # noqa: F401  (registers "resnet")
 )
 from rotlearn.models.registry import MODELS, build_model, with_versioned_options
 

@@ -49,7 +49,7 @@ from rotlearn.calibration import check_calibration, fit_temperature
 from rotlearn.config_schema import SCHEMAS, DtOptions
 from rotlearn.errors import UnknownNameError
 from rotlearn.metrics import calibration_curve, calibration_error, error_summary
-from rotlearn.module import HDR_SAMPLES, RotationModule
+from rotlearn.module import HDR_SAMPLES, RotationModule, load_rotation_module
 from rotlearn.ood import (
     OOD_METHODS,
     OODMethod,
@@ -367,7 +367,7 @@ def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[s
     ood_cfg = cfg.get("ood")
     if ood_cfg is not None and ood_cfg.get("q") is not None:
         parse_quantiles(ood_cfg.q)  # fail before loading anything
-    module = RotationModule.load_from_checkpoint(str(ckpt), map_location=device)
+    module = load_rotation_module(ckpt, map_location=device)
     data_cfg = resolve_data_config(cfg, user_overrides)
     kwargs = OmegaConf.to_container(data_cfg, resolve=True)
     data_name = kwargs.pop("name")

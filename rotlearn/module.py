@@ -8,6 +8,7 @@ Training, validation and the one evaluation path: ``trainer.test`` over the name
 from __future__ import annotations
 
 import math
+from pathlib import Path
 from typing import Any, Sequence
 
 import lightning as L
@@ -40,6 +41,19 @@ def dedupe_by_index(outputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]
     keep[1:] = index[order][1:] != index[order][:-1]
     rows = order[keep]
     return {k: v[rows] for k, v in outputs.items()}
+
+
+def load_rotation_module(path: str | Path, map_location: Any = None) -> "RotationModule":
+    """``RotationModule.load_from_checkpoint(path)`` without the network's initial weights: a network built
+    from pretrained weights (``model.weights=imagenet`` or a file, model=resnet) is rebuilt with
+    ``weights=none``, since the checkpoint's own weights replace them, so that evaluating a checkpoint does
+    not need the file it started from."""
+    hparams = torch.load(str(path), map_location="cpu", mmap=True, weights_only=False).get("hyper_parameters") or {}
+    model_kwargs = dict(hparams.get("model_kwargs") or {})
+    if model_kwargs.get("weights", "none") == "none":
+        return RotationModule.load_from_checkpoint(str(path), map_location=map_location)
+    return RotationModule.load_from_checkpoint(str(path), map_location=map_location,
+                                               model_kwargs={**model_kwargs, "weights": "none"})
 
 
 class RotationModule(L.LightningModule):

@@ -517,7 +517,7 @@ def ood_section(args) -> tuple[list[str], dict]:
     from rotlearn.data import build_datamodule
     from rotlearn.data.corruptions import IMAGE_CORRUPTIONS
     from rotlearn.evaluate import evaluate_model
-    from rotlearn.module import RotationModule
+    from rotlearn.module import RotationModule, load_rotation_module
     from rotlearn.ood import build_ood_method
     from rotlearn.trainer import evaluation_trainer
 
@@ -540,7 +540,7 @@ def ood_section(args) -> tuple[list[str], dict]:
             paths.append(tmp / f"member{k}.ckpt")
             torch.save({"state_dict": module.state_dict(), "hyper_parameters": dict(module.hparams),
                         "pytorch-lightning_version": "2"}, paths[-1])
-        model = RotationModule.load_from_checkpoint(paths[0]).eval()
+        model = load_rotation_module(paths[0]).eval()
 
         def configs():
             yield "dt", {}, lambda: [(build_ood_method("dt"), [0.75])]

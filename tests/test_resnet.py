@@ -165,3 +165,28 @@ def test_train_py_on_a_tiny_kitti_root_runs_an_epoch_and_writes_metrics(tmp_path
     assert m["model"] == "resnet" and m["data"] == "kitti" and m["epochs"] == 1 and m["test/err_mean_deg"] >= 0
     module = RotationModule.load_from_checkpoint(str(run / "checkpoints" / "last.ckpt"), map_location="cpu")
     assert module.hparams.model_kwargs["input_mean"] == 0.45 and module(torch.zeros(1, 6, 32, 32)).shape == (1, 10)
+
+
+def test_a_checkpoint_of_a_pretrained_start_loads_without_its_weights_file(tmp_path):
+    """load_rotation_module (eval.py, ensemble members) rebuilds a network started from a weights file with
+    weights=none: the file may be gone, and the checkpoint's own weights are what it gets."""
+    import lightning as L
+
+    from rotlearn.module import load_rotation_module
+
+    torch.save(net(seed=0, hidden=16).state_dict(), tmp_path / "start.pt")
+    module = RotationModule(rep="A", model="resnet", input_shape=PAIR,
+                            model_kwargs={"weights": str(tmp_path / "start.pt"), "hidden": 16})
+    with torch.no_grad():
+        for p in module.net.parameters():
+            p.add_(0.01)  # the checkpoint's weights differ from the start's
+    trainer = L.Trainer(logger=False, enable_checkpointing=False, enable_progress_bar=False, max_epochs=0)
+    trainer.strategy.connect(module)
+    trainer.save_checkpoint(tmp_path / "m.ckpt")
+    (tmp_path / "start.pt").unlink()
+    with pytest.raises(ValueError, match="no file there"):  # Lightning's own loader needs the start's file
+        RotationModule.load_from_checkpoint(str(tmp_path / "m.ckpt"))
+    loaded = load_rotation_module(tmp_path / "m.ckpt").eval()
+    x = torch.randn(2, *PAIR)
+    with torch.no_grad():
+        assert torch.equal(loaded(x), module.eval()(x))

@@ -440,7 +440,7 @@ class EnsembleDisagreement(OODMethod):
                                  f"the evaluation runs data={datamodule.name!r}")
 
     def prepare(self, module, datamodule, out_dir, trainer=None) -> None:
-        from rotlearn.module import RotationModule
+        from rotlearn.module import load_rotation_module
 
         ckpt, run = evaluated_run(Path(out_dir))
         paths = [p for p in self.candidates() if p != ckpt and p.parent.parent != run]
@@ -462,7 +462,7 @@ class EnsembleDisagreement(OODMethod):
                 if key is not None:
                     raise ValueError(f"ood=ensemble: member {p} was trained with data.{key}={data[key]!r}, "
                                      f"{reference_name} with data.{key}={reference[key]!r}")
-            member = RotationModule.load_from_checkpoint(p, map_location=module.device)
+            member = load_rotation_module(p, map_location=module.device)
             self.check_rep(p, member.hparams.rep, _plain(member.hparams.get("rep_kwargs")), module.hparams)
             if tuple(member.hparams.input_shape) != tuple(module.hparams.input_shape):
                 raise ValueError(f"ood=ensemble: member {p} takes inputs of shape {tuple(member.hparams.input_shape)}, "

@@ -29,6 +29,7 @@ def three_scenes(tmp_path_factory) -> Path:
     return out / "kitti"
 
 
+@pytest.mark.slow  # ~1 min: the generator and a train.py run
 def test_a_tiny_run_fits_on_the_validation_scene_and_reports_every_score(three_scenes, tmp_path):
     run = tmp_path / "run"
     proc = run_script("train.py", "experiment=kitti_uncertainty", f"data.root={three_scenes}",

@@ -53,6 +53,11 @@ def check_against_eigh(A: torch.Tensor, q: torch.Tensor, l1: torch.Tensor, tol: 
     return max(err.max().item(), chord[simple].max().item())
 
 
+#: The documented accuracy of the fast path (docs/speed.md): its fallback tolerance, 1e-8 rad in float64 and
+#: 5e-5 rad in float32, with a margin for the float32 rounding of the answer and for eigh's own error.
+ACCURACY = [(torch.float64, 2e-8), (torch.float32, 6e-5)]
+
+
 def fast_grad(A, gq, gl, gap_eps_rel=1e-6):
     A = A.detach().clone().requires_grad_()
     q, l1 = symmat_min_eig_fast(A, gap_eps_rel, min_batch=0)
@@ -60,7 +65,7 @@ def fast_grad(A, gq, gl, gap_eps_rel=1e-6):
     return q, l1, g
 
 
-@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-5), (torch.float32, 1e-4)])
+@pytest.mark.parametrize("dtype,tol", ACCURACY)
 def test_random_batches_match_eigh(dtype, tol, backend):
     gen = torch.Generator().manual_seed(0)
     theta = torch.randn(20000, 10, dtype=torch.float64, generator=gen).to(dtype)
@@ -72,7 +77,7 @@ def test_random_batches_match_eigh(dtype, tol, backend):
     assert counter.last < 0.005 * len(A)  # rare on random inputs
 
 
-@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-5), (torch.float32, 1e-4)])
+@pytest.mark.parametrize("dtype,tol", ACCURACY)
 def test_adversarial_batches_match_eigh(dtype, tol):
     gen = torch.Generator().manual_seed(1)
     A = adversarial_batch(40000, gen).to(dtype)
@@ -258,7 +263,7 @@ def test_representation_uses_the_solver():
 def test_cuda_matches_cpu():
     gen = torch.Generator().manual_seed(11)
     A = adversarial_batch(20000, gen)
-    for dtype, tol in ((torch.float64, 1e-5), (torch.float32, 1e-4)):
+    for dtype, tol in ACCURACY:
         Ad = A.to(dtype).cuda().requires_grad_()
         q, l1 = symmat_min_eig_fast(Ad)
         check_against_eigh(A.to(dtype), q.cpu(), l1.cpu(), tol)

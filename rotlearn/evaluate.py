@@ -20,6 +20,7 @@ Metric names follow :mod:`rotlearn.artifacts`; ``test`` is always the clean test
 from __future__ import annotations
 
 import csv
+import json
 import logging
 from pathlib import Path
 from typing import Any
@@ -36,6 +37,7 @@ from rotlearn.artifacts import (
     TEST_ERRORS_FILE,
     TEST_SPLIT,
     UNNAMED_CORRUPTION,
+    atomic_write_text,
     calibrated_key,
     error_key,
     ood_fit_key,
@@ -67,6 +69,8 @@ log = logging.getLogger(__name__)
 FIT_SPLIT = "ood_fit"
 #: The name under which the validation split runs through the test loop to fit ``calibrate=temperature``.
 CALIBRATION_SPLIT = "calibration_fit"
+#: The fitted OOD thresholds of an evaluation, in its output directory: what ``predict.py`` applies.
+THRESHOLDS_FILE = "ood_thresholds.json"
 
 
 def parse_quantiles(q: Any, key: str = "ood.q") -> list[float]:
@@ -243,14 +247,31 @@ def risk_coverage_rows(outputs: dict[str, dict[str, torch.Tensor]],
     return rows
 
 
+def method_options(method: OODMethod) -> dict[str, Any]:
+    """The plain (number, string, bool, None) attributes of an OOD method: its options, where it keeps them."""
+    return {k: v for k, v in vars(method).items() if isinstance(v, (bool, int, float, str, type(None)))}
+
+
+def write_thresholds(out_dir: Path, methods: list[tuple[OODMethod, list[float]]], thresholds: dict[str, list[float]],
+                     ckpt_path: str | Path | None = None) -> Path:
+    """Write :data:`THRESHOLDS_FILE` atomically: ``{"ckpt_path"?, "methods": {name: {"q", "threshold",
+    "options"}}}``, each method at its first quantile (the one its ``ood/<method>/threshold`` metric reports)."""
+    doc: dict[str, Any] = {} if ckpt_path is None else {"ckpt_path": str(ckpt_path)}
+    doc["methods"] = {m.name: {"q": qs[0], "threshold": thresholds[m.name][0], "options": method_options(m)}
+                      for m, qs in methods}
+    path = Path(out_dir) / THRESHOLDS_FILE
+    atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
+    return path
+
+
 def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
                    methods: list[tuple[OODMethod, list[float]]], out_dir: Path, plots: bool = True,
-                   seed: int = 0, calibrate: str = "none") -> dict[str, Any]:
+                   seed: int = 0, calibrate: str = "none", ckpt_path: str | Path | None = None) -> dict[str, Any]:
     """Errors, belief and OOD metrics of ``module`` on every named test split of ``datamodule``.
 
     Runs ``trainer.test`` on every rank; rank 0 returns the flat metrics (the other ranks ``{}``)
     and writes ``test_errors_deg.csv`` (every test split's samples, :func:`test_error_rows`),
-    ``risk_coverage.csv`` and, with ``plots``,
+    ``risk_coverage.csv``, with OOD methods :data:`THRESHOLDS_FILE` (naming ``ckpt_path`` if given) and, with ``plots``,
     ``risk_coverage.png``, ``fig6_dispersion.png`` (DT) and ``reliability.png`` (beliefs) into
     ``out_dir``. The belief's calibration is sampled with ``seed``. ``calibrate="temperature"``
     fits the belief's concentration scale on the validation split (:mod:`rotlearn.calibration`)
@@ -284,6 +305,8 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
     for method, qs in methods:
         metrics[ood_fit_key(method.name, "q")] = qs[0]
         metrics[ood_fit_key(method.name, "threshold")] = thresholds[method.name][0]
+    if methods:
+        write_thresholds(out_dir, methods, thresholds, ckpt_path)
     calibrated: dict[str, dict[str, torch.Tensor]] = {}
     if calibration_set is not None:
         scale = fit_temperature(module.rep, calibration_set["params"], calibration_set["target"])
@@ -384,6 +407,6 @@ def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[s
                "ckpt_path": str(ckpt), "seed": int(cfg.get("seed", 0))}
     trainer = evaluation_trainer(device, str(out_dir))
     metrics.update(evaluate_model(module, datamodule, trainer, methods, out_dir, plots=bool(cfg.get("plots", True)),
-                                  seed=int(cfg.get("seed", 0)), calibrate=calibrate))
+                                  seed=int(cfg.get("seed", 0)), calibrate=calibrate, ckpt_path=ckpt))
     write_metrics(out_dir, metrics)
     return metrics

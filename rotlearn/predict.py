@@ -1,0 +1,298 @@
+"""Predictions of a trained image-pair model for new inputs (``predict.py``, ``rotlearn.load``).
+
+Inputs are image pairs, preprocessed exactly as the checkpoint's training data module did (its run's
+``config.yaml``: the KITTI or MAV module's :class:`rotlearn.data.images.Preprocess`, ``data.mean`` /
+``data.std``), or a (B, C, H, W) tensor of inputs already preprocessed so. Per pair: the rotation
+(``qx, qy, qz, qw``: unit quaternion xyzw, ``qw >= 0``; ``r00 .. r22``: the row-major matrix, which maps
+camera-1 coordinates to camera-2 coordinates as the training targets); for a belief representation its
+``concentration`` (``-dispersion``: for A ``-tr(Lambda)``, higher = more certain), ``entropy`` and
+``radius90_deg`` (Monte Carlo: the 0.9-quantile of the angles between :data:`RADIUS_SAMPLES` draws of the
+belief and the predicted rotation); with an OOD method, ``ood_score`` and ``accepted`` (``score <=`` the
+threshold the run's evaluation fitted, from its :data:`rotlearn.evaluate.THRESHOLDS_FILE`).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import sys
+from pathlib import Path
+from typing import Any, Iterator, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from rotlearn.data.images import IMAGE_SUFFIXES, FrameStore, PairDataset
+from rotlearn.evaluate import THRESHOLDS_FILE, training_run_config
+from rotlearn.module import RotationModule, load_rotation_module
+from rotlearn.ood import build_ood_method
+from rotlearn.so3 import angular_distance_deg
+
+#: OOD methods predict applies: their score needs the model and the threshold only. The others need what
+#: their ``prepare`` fits on the training data (bands, autoencoder, members, fitting scores) and are refused.
+PREDICT_METHODS = ("dt", "entropy", "swap")
+#: Belief samples per input for ``radius90_deg``, drawn from a generator seeded with :data:`RADIUS_SEED`.
+RADIUS_SAMPLES = 256
+RADIUS_SEED = 0
+ROTATION_COLUMNS = ("qx", "qy", "qz", "qw", *(f"r{i}{j}" for i in range(3) for j in range(3)))
+BELIEF_COLUMNS = ("concentration", "entropy", "radius90_deg")
+OOD_COLUMNS = ("ood_score", "accepted")
+
+
+class PredictError(ValueError):
+    """A user's mistake (checkpoint, input, option): the message says what was wrong."""
+
+
+def pick_device(device: str) -> torch.device:
+    """``auto`` (CUDA if available, else CPU), ``cpu`` or ``cuda``."""
+    if device == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if device not in ("cpu", "cuda"):
+        raise PredictError(f"device must be auto, cpu or cuda, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise PredictError("device=cuda but no CUDA device is available (device=auto or cpu)")
+    return torch.device(device)
+
+
+def read_thresholds(path: Path) -> dict[str, dict[str, Any]]:
+    """The ``methods`` of a thresholds file: ``{name: {"q", "threshold", "options"}}``."""
+    try:
+        doc = json.loads(path.read_text())
+        methods = doc["methods"]
+        return {name: {"threshold": float(v["threshold"]), **v} for name, v in methods.items()}
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise PredictError(f"thresholds file {path} cannot be read ({type(e).__name__}: {e})") from None
+
+
+def list_frames(folder: Path) -> list[Path]:
+    """The images of ``folder`` in name order."""
+    frames = sorted(p for p in folder.iterdir() if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if len(frames) < 2:
+        raise PredictError(f"input={str(folder)!r}: a folder needs at least 2 images ({', '.join(IMAGE_SUFFIXES)}) "
+                           f"to make a pair, found {len(frames)}")
+    return frames
+
+
+def read_manifest(path: Path) -> list[tuple[Path, Path]]:
+    """Pairs of a manifest CSV with columns ``path1,path2`` (relative paths: to the manifest's folder)."""
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        if not reader.fieldnames or not {"path1", "path2"} <= set(reader.fieldnames):
+            raise PredictError(f"manifest {path} needs the columns path1,path2, has {reader.fieldnames}")
+        rows = [(r["path1"], r["path2"]) for r in reader]
+    for line, (a, b) in enumerate(rows, start=2):
+        if not a or not b:
+            raise PredictError(f"manifest {path}, line {line}: path1 and path2 must both be given")
+    if not rows:
+        raise PredictError(f"manifest {path} has no rows")
+    return [(path.parent / a, path.parent / b) for a, b in rows]
+
+
+def resolve_input(spec: str | Path) -> list[tuple[Path, Path]] | tuple[Path, torch.Tensor]:
+    """``input=``: a folder (consecutive frames in name order: pairs (k, k+1)), a manifest ``.csv`` -> the
+    pairs; a ``.npy`` of preprocessed inputs (B, C, H, W) -> ``(path, tensor)``. A single image is refused."""
+    path = Path(str(spec)).expanduser()
+    if not path.exists():
+        raise PredictError(f"input={str(spec)!r} does not exist")
+    if path.is_dir():
+        frames = list_frames(path)
+        return list(zip(frames[:-1], frames[1:]))
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        return read_manifest(path)
+    if suffix == ".npy":
+        try:
+            array = np.load(path, allow_pickle=False)
+        except (OSError, ValueError) as e:
+            raise PredictError(f"input={str(spec)!r} cannot be read as .npy ({e})") from None
+        return path, torch.from_numpy(np.asarray(array, dtype=np.float32))
+    if suffix in IMAGE_SUFFIXES:
+        raise PredictError(f"input={str(spec)!r} is a single image; the model takes image pairs: give a folder of "
+                           "frames, a manifest .csv (path1,path2) or a .npy of preprocessed inputs")
+    raise PredictError(f"input={str(spec)!r}: expected a folder, a .csv manifest or a .npy file")
+
+
+class Predictor:
+    """A trained model with its preprocessing and, optionally, an OOD method and its stored threshold.
+
+    Build with :func:`load`. :meth:`predict` returns a dict of (B,) tensors named as the CSV columns.
+    """
+
+    def __init__(self, module: RotationModule, data_cfg: dict[str, Any] | None, run_dir: Path,
+                 ood: tuple[str, float] | None, device: torch.device):
+        self.module = module.to(device).eval()
+        self.device = device
+        self.input_shape = tuple(module.hparams.input_shape)
+        self.datamodule = None
+        if data_cfg is not None and data_cfg.get("name") in ("kitti", "mav"):
+            from rotlearn.data import build_datamodule
+
+            kwargs = {k: v for k, v in data_cfg.items() if k != "name"}
+            # The constructor only checks that data.root exists (setup() reads it): the run folder stands in.
+            self.datamodule = build_datamodule(data_cfg["name"], **{**kwargs, "root": str(run_dir)})
+        self.ood_name, self.threshold = ood if ood is not None else (None, None)
+        self.ood = build_ood_method(self.ood_name) if ood is not None else None
+
+    @property
+    def columns(self) -> list[str]:
+        """The output fields, in CSV order (without the paths)."""
+        belief = list(BELIEF_COLUMNS) if self.module.rep.has_belief else []
+        return [*ROTATION_COLUMNS, *belief, *(OOD_COLUMNS if self.ood is not None else ())]
+
+    def pair_dataset(self, pairs: Sequence[tuple[str | Path, str | Path]]) -> PairDataset:
+        """The pairs as the training data module's preprocessing and normalisation make them (its code path)."""
+        if self.datamodule is None:
+            raise PredictError("this checkpoint's run has no image-pair data config (kitti, mav) next to it, so "
+                               "image paths cannot be preprocessed; give a (B, C, H, W) tensor / .npy of inputs")
+        paths = sorted({Path(p) for pair in pairs for p in pair})
+        slot = {p: i for i, p in enumerate(paths)}
+        store = FrameStore(paths, self.datamodule.preprocess, "predict", cache_dir=None)
+        store.check_files()
+        index = torch.tensor([(0, slot[Path(a)], slot[Path(b)]) for a, b in pairs], dtype=torch.long)
+        targets = torch.eye(3).expand(len(pairs), 3, 3)  # unused: new inputs have no targets
+        return PairDataset([store], index, targets, mean=self.datamodule.mean, std=self.datamodule.std)
+
+    def batches(self, inputs, batch_size: int) -> Iterator[torch.Tensor]:
+        """(b, *input_shape) batches of ``inputs``: a tensor of preprocessed inputs or a list of path pairs."""
+        if isinstance(inputs, torch.Tensor):
+            if tuple(inputs.shape[1:]) != self.input_shape or inputs.ndim != len(self.input_shape) + 1:
+                raise PredictError(f"inputs of shape {tuple(inputs.shape)}: this model takes (B, "
+                                   f"{', '.join(map(str, self.input_shape))})")
+            yield from inputs.float().split(batch_size)
+            return
+        loader = DataLoader(self.pair_dataset(list(inputs)), batch_size=batch_size, shuffle=False)
+        for batch in loader:
+            yield batch["input"]
+
+    def n_batches(self, inputs, batch_size: int) -> int:
+        return -(-len(inputs) // batch_size)
+
+    @torch.inference_mode()
+    def predict_batch(self, x: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
+        """(b, *input_shape) -> the fields of :attr:`columns`, each (b,), on the CPU."""
+        x = x.to(self.device)
+        params = self.module(x)
+        rep = self.module.rep
+        R = rep.to_rotmat(params)
+        q = rep.to_unitquat(params)
+        out = {name: q[:, i] for i, name in enumerate(ROTATION_COLUMNS[:4])}
+        out.update({f"r{i}{j}": R[:, i, j] for i in range(3) for j in range(3)})
+        if rep.has_belief:
+            samples = rep.sample(params, RADIUS_SAMPLES, generator=generator)
+            angles = angular_distance_deg(samples, R[:, None].expand_as(samples))
+            out.update(concentration=-rep.dispersion(params), entropy=rep.entropy(params),
+                       radius90_deg=torch.quantile(angles.double(), 0.9, dim=-1).to(angles.dtype))
+        if self.ood is not None:
+            score = self.ood.score(self.module, {"input": x}, params)
+            out.update(ood_score=score, accepted=score <= self.threshold)
+        return {k: v.detach().cpu() for k, v in out.items()}
+
+    def predict(self, inputs, batch_size: int = 64, progress: bool = False) -> dict[str, torch.Tensor]:
+        """``inputs``: a (B, C, H, W) tensor of preprocessed inputs or a list of ``(path1, path2)`` image pairs.
+
+        Returns ``{column: (B,) tensor}`` (:attr:`columns`; ``accepted`` bool). ``radius90_deg`` is sampled from a
+        generator seeded with :data:`RADIUS_SEED` at the start of the call, so it is reproducible for the same
+        inputs and ``batch_size``.
+        """
+        if batch_size < 1:
+            raise PredictError(f"batch_size must be >= 1, got {batch_size}")
+        if len(inputs) == 0:
+            raise PredictError("no inputs to predict")
+        generator = torch.Generator(device=self.device).manual_seed(RADIUS_SEED)
+        batches = self.batches(inputs, batch_size)
+        if progress:
+            from tqdm import tqdm
+
+            batches = tqdm(batches, total=self.n_batches(inputs, batch_size), desc="predict", unit="batch",
+                           file=sys.stderr, disable=None)
+        outs = [self.predict_batch(x, generator) for x in batches]
+        return {k: torch.cat([o[k] for o in outs]) for k in outs[0]}
+
+
+def choose_ood(ood: str, stored: dict[str, dict[str, Any]] | None, run_ood: str | None,
+               thresholds_path: Path) -> tuple[str, float] | None:
+    """``(method, threshold)`` to apply, or None. ``ood``: ``auto`` (the run's own method if its threshold is
+    stored, else the only stored one; none without a thresholds file), ``none``, or a stored method's name."""
+    if ood == "none":
+        return None
+    if stored is None:
+        if ood == "auto":
+            return None
+        raise PredictError(f"ood={ood}: no thresholds file {thresholds_path} (written by train.py / eval.py with an "
+                           "OOD method); pass thresholds=PATH or ood=none")
+    if ood == "auto":
+        if run_ood in stored:
+            ood = run_ood
+        elif len(stored) == 1:
+            ood = next(iter(stored))
+        else:
+            raise PredictError(f"{thresholds_path} holds several methods ({', '.join(stored)}): choose one with ood=<name>")
+    if ood not in PREDICT_METHODS:
+        raise PredictError(f"ood={ood}: predict cannot apply this method without the training data (it needs what its "
+                           f"prepare() fits there); methods predict applies: {', '.join(PREDICT_METHODS)}, or ood=none")
+    if ood not in stored:
+        raise PredictError(f"ood={ood}: {thresholds_path} has no threshold for it; stored: {', '.join(stored)}")
+    return ood, stored[ood]["threshold"]
+
+
+def load(ckpt_path: str | Path, device: str = "auto", ood: str = "auto",
+         thresholds: str | Path | None = None) -> Predictor:
+    """A :class:`Predictor` of checkpoint ``ckpt_path`` (``<run>/checkpoints/x.ckpt``; the run's ``config.yaml``
+    gives the preprocessing). ``ood``: see :func:`choose_ood`; ``thresholds``: the thresholds file (default
+    ``<run>/ood_thresholds.json``). Raises :class:`PredictError` naming what was wrong."""
+    ckpt = Path(str(ckpt_path)).expanduser()
+    if not ckpt.is_file():
+        raise PredictError(f"ckpt_path={str(ckpt_path)!r} does not exist (give a .ckpt file of a training run)")
+    dev = pick_device(device)
+    try:
+        module = load_rotation_module(ckpt, map_location=dev)
+    except Exception as e:  # a corrupt or foreign file: say which
+        raise PredictError(f"ckpt_path={str(ckpt_path)!r} cannot be loaded as a rotlearn checkpoint "
+                           f"({type(e).__name__}: {e})") from None
+    run_dir = ckpt.resolve().parent.parent
+    cfg = training_run_config(ckpt)
+    from omegaconf import OmegaConf
+
+    cfg = OmegaConf.to_container(cfg, resolve=True) if cfg is not None else {}
+    path = Path(thresholds).expanduser() if thresholds is not None else run_dir / THRESHOLDS_FILE
+    if thresholds is not None and not path.is_file():
+        raise PredictError(f"thresholds={str(thresholds)!r} does not exist")
+    stored = read_thresholds(path) if path.is_file() else None
+    choice = choose_ood(str(ood), stored, (cfg.get("ood") or {}).get("name"), path)
+    return Predictor(module, cfg.get("data"), run_dir, choice, dev)
+
+
+def format_value(v: Any) -> str:
+    return str(bool(v)).lower() if isinstance(v, bool) else f"{float(v):.9g}"
+
+
+def write_predictions(path: Path, names: list[tuple[str, str]], out: dict[str, torch.Tensor]) -> None:
+    """The predictions CSV: ``path1, path2`` then the columns of ``out`` (``accepted``: true / false)."""
+    from rotlearn.artifacts import atomic_path
+
+    columns = {k: v.tolist() for k, v in out.items()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_path(path) as tmp, tmp.open("w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(["path1", "path2", *columns])
+        for i, (a, b) in enumerate(names):
+            writer.writerow([a, b, *(format_value(v[i]) for v in columns.values())])
+
+
+def predict_command(ckpt_path: str, input: str, out: str, ood: str = "auto", batch_size: int = 64,
+                    device: str = "auto", thresholds: str | None = None) -> Path:
+    """``predict.py``: predictions for ``input`` (:func:`resolve_input`) written to the CSV ``out``."""
+    if not isinstance(batch_size, int) or batch_size < 1:
+        raise PredictError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    predictor = load(ckpt_path, device=device, ood=ood, thresholds=thresholds)
+    source = resolve_input(input)
+    if isinstance(source, tuple):
+        npy, inputs = source
+        names = [(f"{npy}[{i}]", "") for i in range(len(inputs))]
+    else:
+        inputs = source
+        names = [(str(a), str(b)) for a, b in source]
+    result = predictor.predict(inputs, batch_size=batch_size, progress=True)
+    target = Path(out).expanduser()
+    write_predictions(target, names, result)
+    return target

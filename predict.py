@@ -27,6 +27,10 @@ def main(cfg: DictConfig) -> None:
     from rotlearn.data.images import DataFormatError
     from rotlearn.predict import PredictError, predict_command
 
+    missing = [key for key in ("ckpt_path", "input") if OmegaConf.is_missing(cfg, key)]
+    if missing:
+        sys.exit(f"Error: {' and '.join(missing)} must be given, e.g. predict.py ckpt_path=<run>/checkpoints/last.ckpt "
+                 "input=<folder | manifest.csv | inputs.npy> out=predictions.csv")
     try:
         out = predict_command(str(cfg.ckpt_path), str(cfg.input), str(cfg.out), ood=str(cfg.ood),
                               batch_size=cfg.batch_size, device=str(cfg.device),

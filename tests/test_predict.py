@@ -127,3 +127,5 @@ def test_user_mistakes_get_a_message(run, tmp_path):
     assert "Traceback" not in proc.stderr
     typo = run_script("predict.py", f"ckpt_path={ckpt}", f"input={frame}", "batchsize=2")
     assert typo.returncode != 0 and "unknown key 'batchsize'" in typo.stderr
+    missing = run_script("predict.py", f"ckpt_path={ckpt}")
+    assert missing.returncode != 0 and "Error: input must be given" in missing.stderr and "Traceback" not in missing.stderr

@@ -20,6 +20,7 @@ Metric names follow :mod:`rotlearn.artifacts`; ``test`` is always the clean test
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import logging
 from pathlib import Path
@@ -247,9 +248,30 @@ def risk_coverage_rows(outputs: dict[str, dict[str, torch.Tensor]],
     return rows
 
 
+def json_ready(value: Any) -> tuple[bool, Any]:
+    """``(True, value as JSON)`` for numbers, strings, bools, None, paths and lists / tuples of them, else ``(False, None)``."""
+    if isinstance(value, (list, tuple)):
+        items = [json_ready(v) for v in value]
+        return all(ok for ok, _ in items), [v for _, v in items]
+    if isinstance(value, Path):
+        return True, str(value)
+    plain = isinstance(value, (bool, int, float, str, type(None)))
+    return plain, value if plain else None
+
+
 def method_options(method: OODMethod) -> dict[str, Any]:
-    """The plain (number, string, bool, None) attributes of an OOD method: its options, where it keeps them."""
-    return {k: v for k, v in vars(method).items() if isinstance(v, (bool, int, float, str, type(None)))}
+    """An OOD method's config options: the fields of its schema (``q`` aside) that it keeps as plain attributes
+    (state that replaced an option, e.g. the ensemble's loaded members, is left out); ``any``: its members' names."""
+    schema = SCHEMAS["ood"].get(method.name)
+    keys = [f.name for f in dataclasses.fields(schema) if f.name not in ("name", "q")] if schema else []
+    options = {}
+    for key in keys:
+        ok, value = json_ready(getattr(method, key, object()))
+        if ok:
+            options[key] = value
+    if method.name == "any":
+        options["methods"] = [m.name for m in method.members]
+    return options
 
 
 def write_thresholds(out_dir: Path, methods: list[tuple[OODMethod, list[float]]], thresholds: dict[str, list[float]],

@@ -13,7 +13,8 @@ import rotlearn
 from conftest import run_script
 from rotlearn.artifacts import TEST_ERRORS_FILE, read_test_errors
 from rotlearn.data.kitti import KittiSequence, relative_rotations
-from rotlearn.evaluate import THRESHOLDS_FILE
+from rotlearn.evaluate import THRESHOLDS_FILE, method_options
+from rotlearn.ood import build_ood_method
 from rotlearn.predict import PredictError, predict_command
 from rotlearn.so3 import angular_distance_deg
 from test_data_kitti import write_kitti
@@ -56,6 +57,7 @@ def test_predict_py_on_a_frames_folder_gives_the_runs_test_predictions(run, tmp_
     stored = json.loads((run_dir / THRESHOLDS_FILE).read_text())["methods"]["dt"]
     metrics = json.loads((run_dir / "metrics.json").read_text())
     assert stored["threshold"] == pytest.approx(metrics["ood/dt/threshold"]) and stored["q"] == metrics["ood/dt/q"]
+    assert stored["options"] == {}
     for r in rows:
         assert float(r["ood_score"]) == pytest.approx(-float(r["concentration"]), rel=1e-6)  # DT scores tr(Lambda)
         assert (r["accepted"] == "true") == (float(r["ood_score"]) <= stored["threshold"])
@@ -129,3 +131,12 @@ def test_user_mistakes_get_a_message(run, tmp_path):
     assert typo.returncode != 0 and "unknown key 'batchsize'" in typo.stderr
     missing = run_script("predict.py", f"ckpt_path={ckpt}")
     assert missing.returncode != 0 and "Error: input must be given" in missing.stderr and "Traceback" not in missing.stderr
+
+
+def test_stored_options_are_the_config_options_as_json():
+    assert method_options(build_ood_method("ae", epochs=3, widths=[4, 8])) == {
+        "ckpt_path": None, "epochs": 3, "lr": 0.001, "widths": [4, 8], "share_dir": None}
+    ensemble = build_ood_method("ensemble", sweep_dir="sweep")
+    ensemble.members = [torch.nn.Linear(1, 1)]  # loaded by prepare(): state, not an option
+    assert method_options(ensemble) == {"sweep_dir": "sweep"}
+    assert method_options(build_ood_method("any", methods=["dt", "swap"])) == {"methods": ["dt", "swap"]}

@@ -1,5 +1,5 @@
 """Predictions for new image pairs: ``python predict.py ckpt_path=PATH input=<folder | manifest.csv | inputs.npy>
-out=predictions.csv [ood=auto|none|dt|entropy|swap] [batch_size=64] [device=auto]`` (see conf/predict.yaml;
+out=predictions.csv [ood=auto|none|dt|entropy|swap|any] [batch_size=64] [device=auto]`` (see conf/predict.yaml;
 columns and conventions: docs/interface.md#predictions)."""
 import sys
 from pathlib import Path

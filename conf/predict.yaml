@@ -1,4 +1,4 @@
-# `python predict.py ckpt_path=PATH input=<folder | manifest.csv | inputs.npy> out=predictions.csv [ood=auto|none|dt|entropy|swap]`.
+# `python predict.py ckpt_path=PATH input=<folder | manifest.csv | inputs.npy> out=predictions.csv [ood=auto|none|dt|entropy|swap|any]`.
 # The preprocessing is the checkpoint's training run's (its config.yaml); the OOD threshold is the one the run's
 # evaluation stored (<run>/ood_thresholds.json, or thresholds=PATH). Columns and conventions: docs/interface.md#predictions.
 defaults:
@@ -9,7 +9,7 @@ defaults:
 ckpt_path: ???
 input: ???
 out: predictions.csv
-ood: auto                  # auto: the run's own method | none | dt | entropy | swap
+ood: auto                  # auto: the run's own method | none | dt | entropy | swap | any (of those)
 thresholds: null           # default: <run>/ood_thresholds.json
 batch_size: 64
 device: auto               # auto | cpu | cuda

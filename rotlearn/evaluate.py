@@ -277,10 +277,15 @@ def method_options(method: OODMethod) -> dict[str, Any]:
 def write_thresholds(out_dir: Path, methods: list[tuple[OODMethod, list[float]]], thresholds: dict[str, list[float]],
                      ckpt_path: str | Path | None = None) -> Path:
     """Write :data:`THRESHOLDS_FILE` atomically: ``{"ckpt_path"?, "methods": {name: {"q", "threshold",
-    "options"}}}``, each method at its first quantile (the one its ``ood/<method>/threshold`` metric reports)."""
+    "options"}}}``, each method at its first quantile (the one its ``ood/<method>/threshold`` metric reports);
+    ``any`` also keeps ``fit_scores``, its members' sorted scores on the fitting set, which its score needs."""
     doc: dict[str, Any] = {} if ckpt_path is None else {"ckpt_path": str(ckpt_path)}
-    doc["methods"] = {m.name: {"q": qs[0], "threshold": thresholds[m.name][0], "options": method_options(m)}
-                      for m, qs in methods}
+    doc["methods"] = {}
+    for m, qs in methods:
+        entry = {"q": qs[0], "threshold": thresholds[m.name][0], "options": method_options(m)}
+        if m.name == "any":
+            entry["fit_scores"] = {name: scores.tolist() for name, scores in m.fit_scores.items()}
+        doc["methods"][m.name] = entry
     path = Path(out_dir) / THRESHOLDS_FILE
     atomic_write_text(path, json.dumps(doc, indent=2) + "\n")
     return path

@@ -7,8 +7,9 @@ Inputs are image pairs, preprocessed exactly as the checkpoint's training data m
 camera-1 coordinates to camera-2 coordinates as the training targets); for a belief representation its
 ``concentration`` (``-dispersion``: for A ``-tr(Lambda)``, higher = more certain), ``entropy`` and
 ``radius90_deg`` (Monte Carlo: the 0.9-quantile of the angles between :data:`RADIUS_SAMPLES` draws of the
-belief and the predicted rotation); with an OOD method, ``ood_score`` and ``accepted`` (``score <=`` the
-threshold the run's evaluation fitted, from its :data:`rotlearn.evaluate.THRESHOLDS_FILE`).
+belief and the predicted rotation); with an OOD method (:data:`PREDICT_METHODS`, or ``any`` of them),
+``ood_score`` and ``accepted`` (``score <=`` the threshold the run's evaluation fitted, from its
+:data:`rotlearn.evaluate.THRESHOLDS_FILE`).
 """
 from __future__ import annotations
 
@@ -25,11 +26,13 @@ from torch.utils.data import DataLoader
 from rotlearn.data.images import IMAGE_SUFFIXES, FrameStore, PairDataset
 from rotlearn.evaluate import THRESHOLDS_FILE, training_run_config
 from rotlearn.module import RotationModule, load_rotation_module
-from rotlearn.ood import build_ood_method
+from rotlearn.ood import OODMethod, build_ood_method
+from rotlearn.ood.methods import AnyRule
 from rotlearn.so3 import angular_distance_deg
 
-#: OOD methods predict applies: their score needs the model and the threshold only. The others need what
-#: their ``prepare`` fits on the training data (bands, autoencoder, members, fitting scores) and are refused.
+#: OOD methods predict applies: their score needs the model and the threshold only; and ``any`` of them, whose
+#: members' fitting scores the thresholds file keeps. The others need what their ``prepare`` fits on the training
+#: data (bands, autoencoder, ensemble members) and are refused.
 PREDICT_METHODS = ("dt", "entropy", "swap")
 #: Belief samples per input for ``radius90_deg``, drawn from a generator seeded with :data:`RADIUS_SEED`.
 RADIUS_SAMPLES = 256
@@ -119,7 +122,7 @@ class Predictor:
     """
 
     def __init__(self, module: RotationModule, data_cfg: dict[str, Any] | None, run_dir: Path,
-                 ood: tuple[str, float] | None, device: torch.device):
+                 ood: tuple[OODMethod, float] | None, device: torch.device):
         self.module = module.to(device).eval()
         self.device = device
         self.input_shape = tuple(module.hparams.input_shape)
@@ -130,8 +133,7 @@ class Predictor:
             kwargs = {k: v for k, v in data_cfg.items() if k != "name"}
             # The constructor only checks that data.root exists (setup() reads it): the run folder stands in.
             self.datamodule = build_datamodule(data_cfg["name"], **{**kwargs, "root": str(run_dir)})
-        self.ood_name, self.threshold = ood if ood is not None else (None, None)
-        self.ood = build_ood_method(self.ood_name) if ood is not None else None
+        self.ood, self.threshold = ood if ood is not None else (None, None)
 
     @property
     def columns(self) -> list[str]:
@@ -209,8 +211,28 @@ class Predictor:
         return {k: torch.cat([o[k] for o in outs]) for k in outs[0]}
 
 
+def stored_method(name: str, entry: dict[str, Any], thresholds_path: Path) -> OODMethod:
+    """The OOD method ``name`` as predict applies it, from its entry in the thresholds file."""
+    if name in PREDICT_METHODS:
+        return build_ood_method(name)
+    members = (entry.get("options") or {}).get("methods") or []
+    fit = entry.get("fit_scores") or {}
+    outside = [m for m in members if m not in PREDICT_METHODS]
+    if name != "any" or outside or len(members) < 2:
+        which = f"its member {', '.join(outside)}" if name == "any" and outside else "it"
+        raise PredictError(f"ood={name}: predict cannot apply this method without the training data ({which} "
+                           f"needs what prepare() fits there); methods predict applies: {', '.join(PREDICT_METHODS)} "
+                           "and any of them, or ood=none")
+    if sorted(fit) != sorted(members) or any(len(fit[m]) < 2 for m in members):
+        raise PredictError(f"ood=any: {thresholds_path} lacks its members' fitting scores (written before they were "
+                           "stored?): evaluate the checkpoint again with eval.py, or ood=none")
+    rule = AnyRule.of([build_ood_method(m) for m in members])
+    rule.fit_scores = {m: torch.tensor(fit[m], dtype=torch.float64) for m in members}
+    return rule
+
+
 def choose_ood(ood: str, stored: dict[str, dict[str, Any]] | None, run_ood: str | None,
-               thresholds_path: Path) -> tuple[str, float] | None:
+               thresholds_path: Path) -> tuple[OODMethod, float] | None:
     """``(method, threshold)`` to apply, or None. ``ood``: ``auto`` (the run's own method if its threshold is
     stored, else the only stored one; none without a thresholds file), ``none``, or a stored method's name."""
     if ood == "none":
@@ -227,12 +249,11 @@ def choose_ood(ood: str, stored: dict[str, dict[str, Any]] | None, run_ood: str 
             ood = next(iter(stored))
         else:
             raise PredictError(f"{thresholds_path} holds several methods ({', '.join(stored)}): choose one with ood=<name>")
-    if ood not in PREDICT_METHODS:
-        raise PredictError(f"ood={ood}: predict cannot apply this method without the training data (it needs what its "
-                           f"prepare() fits there); methods predict applies: {', '.join(PREDICT_METHODS)}, or ood=none")
     if ood not in stored:
+        if ood not in (*PREDICT_METHODS, "any"):
+            stored_method(ood, {}, thresholds_path)  # refuses it, naming why
         raise PredictError(f"ood={ood}: {thresholds_path} has no threshold for it; stored: {', '.join(stored)}")
-    return ood, stored[ood]["threshold"]
+    return stored_method(ood, stored[ood], thresholds_path), stored[ood]["threshold"]
 
 
 def load(ckpt_path: str | Path, device: str = "auto", ood: str = "auto",

@@ -15,6 +15,7 @@ from rotlearn.artifacts import TEST_ERRORS_FILE, read_test_errors
 from rotlearn.data.kitti import KittiSequence, relative_rotations
 from rotlearn.evaluate import THRESHOLDS_FILE, method_options
 from rotlearn.ood import build_ood_method
+from rotlearn.ood.methods import quantile_level
 from rotlearn.predict import PredictError, predict_command
 from rotlearn.so3 import angular_distance_deg
 from test_data_kitti import write_kitti
@@ -95,6 +96,29 @@ def test_manifest_and_load_predict_match_the_folder(run, tmp_path):
     assert [r["r00"] for r in by_npy] == [r["r00"] for r in by_folder] and by_npy[0]["path2"] == ""
 
 
+def test_the_any_rule_of_dt_and_swap_applies_from_its_stored_fitting_scores(run, tmp_path):
+    """eval.py ood=any stores its members' fitting scores (the training pairs of 02): predict on 02's frames
+    finds each pair's DT score among them, and accepts a pair iff every member's level is at most q."""
+    root, run_dir = run
+    ckpt = run_dir / "checkpoints" / "last.ckpt"
+    proc = run_script("eval.py", f"ckpt_path={ckpt}", "ood=any", "ood.methods=[dt,swap]", "ood.q=0.5", "plots=false",
+                      f"hydra.run.dir={tmp_path / 'eval'}")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    stored = json.loads((tmp_path / "eval" / THRESHOLDS_FILE).read_text())
+    assert stored["ckpt_path"] == str(ckpt)
+    entry = stored["methods"]["any"]
+    assert entry["threshold"] == 0.5 and entry["options"] == {"methods": ["dt", "swap"]}
+    model = rotlearn.load(ckpt, device="cpu", thresholds=tmp_path / "eval" / THRESHOLDS_FILE)
+    frames = sorted((root / "sequences" / "02" / "image_2").glob("*.png"))
+    out = model.predict(list(zip(frames[:-1], frames[1:])), batch_size=2)
+    fit_dt = torch.tensor(entry["fit_scores"]["dt"], dtype=torch.float64)
+    dt = -out["concentration"].double()
+    assert all(torch.isclose(fit_dt, d, rtol=1e-5, atol=1e-6).any() for d in dt)
+    level_dt = quantile_level(dt, fit_dt)
+    assert (out["ood_score"] >= level_dt - 1e-6).all()
+    assert out["accepted"].tolist() == (out["ood_score"] <= 0.5).tolist()
+
+
 def test_frames_of_another_size_are_resized(run, tmp_path):
     _, run_dir = run
     rng = np.random.default_rng(1)
@@ -117,11 +141,20 @@ def test_user_mistakes_get_a_message(run, tmp_path):
     for spec, needle in cases.items():
         with pytest.raises(ValueError, match=needle):
             predict_command(ckpt, spec, str(tmp_path / "p.csv"), device="cpu")
-    for ood in ("ae", "dt_band", "ensemble", "any"):
+    for ood in ("ae", "dt_band", "ensemble"):
         with pytest.raises(PredictError, match=f"ood={ood}: predict cannot apply"):
             rotlearn.load(ckpt, device="cpu", ood=ood)
-    with pytest.raises(PredictError, match="no threshold for it"):
-        rotlearn.load(ckpt, device="cpu", ood="swap")
+    for ood in ("swap", "any"):
+        with pytest.raises(PredictError, match="no threshold for it"):
+            rotlearn.load(ckpt, device="cpu", ood=ood)
+    stored = tmp_path / "ood_thresholds.json"
+    stored.write_text(json.dumps({"methods": {"any": {"q": 0.8, "threshold": 0.8, "options": {"methods": ["dt", "ae"]}},
+                                              "sharpness": {"q": 0.8, "threshold": 1.0, "options": {}}}}))
+    with pytest.raises(PredictError, match="ood=any: predict cannot apply this method without the training data "
+                                           r"\(its member ae"):
+        rotlearn.load(ckpt, device="cpu", ood="any", thresholds=stored)
+    with pytest.raises(PredictError, match="holds several methods"):
+        rotlearn.load(ckpt, device="cpu", thresholds=stored)
     with pytest.raises(PredictError, match="ckpt_path='nope.ckpt' does not exist"):
         rotlearn.load("nope.ckpt")
     proc = run_script("predict.py", f"ckpt_path={ckpt}", f"input={frame}", f"out={tmp_path / 'p.csv'}", "ood=ensemble")

@@ -160,14 +160,13 @@ class Predictor:
             if tuple(inputs.shape[1:]) != self.input_shape or inputs.ndim != len(self.input_shape) + 1:
                 raise PredictError(f"inputs of shape {tuple(inputs.shape)}: this model takes (B, "
                                    f"{', '.join(map(str, self.input_shape))})")
+            if not torch.isfinite(inputs).all():
+                raise PredictError("inputs hold NaN or inf values; give preprocessed, finite inputs")
             yield from inputs.float().split(batch_size)
             return
         loader = DataLoader(self.pair_dataset(list(inputs)), batch_size=batch_size, shuffle=False)
         for batch in loader:
             yield batch["input"]
-
-    def n_batches(self, inputs, batch_size: int) -> int:
-        return -(-len(inputs) // batch_size)
 
     @torch.inference_mode()
     def predict_batch(self, x: torch.Tensor, generator: torch.Generator) -> dict[str, torch.Tensor]:
@@ -205,10 +204,10 @@ class Predictor:
         if progress:
             from tqdm import tqdm
 
-            batches = tqdm(batches, total=self.n_batches(inputs, batch_size), desc="predict", unit="batch",
+            batches = tqdm(batches, total=-(-len(inputs) // batch_size), desc="predict", unit="batch",
                            file=sys.stderr, disable=None)
         outs = [self.predict_batch(x, generator) for x in batches]
-        return {k: torch.cat([o[k] for o in outs]) for k in outs[0]}
+        return {k: torch.cat([o[k] for o in outs]) for k in self.columns}
 
 
 def stored_method(name: str, entry: dict[str, Any], thresholds_path: Path) -> OODMethod:

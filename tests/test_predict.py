@@ -85,7 +85,7 @@ def test_manifest_and_load_predict_match_the_folder(run, tmp_path):
     assert [[r[c] for c in columns] for r in by_manifest] == [[r[c] for c in columns] for r in by_folder]
     model = rotlearn.load(ckpt, device="cpu")
     got = model.predict(list(zip(frames[:-1], frames[1:])))
-    assert list(got) == columns and got["accepted"].dtype == torch.bool
+    assert list(got) == columns == model.columns and got["accepted"].dtype == torch.bool
     for c in columns[:-1]:
         assert torch.allclose(got[c].double(), torch.tensor([float(r[c]) for r in by_folder], dtype=torch.float64),
                               rtol=1e-6, atol=1e-7), c
@@ -155,6 +155,11 @@ def test_user_mistakes_get_a_message(run, tmp_path):
         rotlearn.load(ckpt, device="cpu", ood="any", thresholds=stored)
     with pytest.raises(PredictError, match="holds several methods"):
         rotlearn.load(ckpt, device="cpu", thresholds=stored)
+    model = rotlearn.load(ckpt, device="cpu")
+    with pytest.raises(PredictError, match=r"inputs of shape \(2, 6, 8, 8\): this model takes \(B, 6, 16, 16\)"):
+        model.predict(torch.zeros(2, 6, 8, 8))
+    with pytest.raises(PredictError, match="NaN or inf"):
+        model.predict(torch.full((2, 6, 16, 16), float("nan")))
     with pytest.raises(PredictError, match="ckpt_path='nope.ckpt' does not exist"):
         rotlearn.load("nope.ckpt")
     proc = run_script("predict.py", f"ckpt_path={ckpt}", f"input={frame}", f"out={tmp_path / 'p.csv'}", "ood=ensemble")

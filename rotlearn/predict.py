@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import csv
 import json
+import logging
 import sys
 from pathlib import Path
 from typing import Any, Iterator, Sequence
@@ -29,6 +30,8 @@ from rotlearn.module import RotationModule, load_rotation_module
 from rotlearn.ood import OODMethod, build_ood_method
 from rotlearn.ood.methods import AnyRule
 from rotlearn.so3 import angular_distance_deg
+
+log = logging.getLogger(__name__)
 
 #: OOD methods predict applies: their score needs the model and the threshold only; and ``any`` of them, whose
 #: members' fitting scores the thresholds file keeps. The others need what their ``prepare`` fits on the training
@@ -57,14 +60,18 @@ def pick_device(device: str) -> torch.device:
     return torch.device(device)
 
 
-def read_thresholds(path: Path) -> dict[str, dict[str, Any]]:
-    """The ``methods`` of a thresholds file: ``{name: {"q", "threshold", "options"}}``."""
+def read_thresholds(path: Path, ckpt: Path) -> dict[str, dict[str, Any]]:
+    """The ``methods`` of a thresholds file: ``{name: {"q", "threshold", "options", ...}}``; warns when the
+    file names another checkpoint than ``ckpt`` (its thresholds were fitted on that one's scores)."""
     try:
         doc = json.loads(path.read_text())
-        methods = doc["methods"]
-        return {name: {"threshold": float(v["threshold"]), **v} for name, v in methods.items()}
+        methods = {name: {**v, "threshold": float(v["threshold"])} for name, v in doc["methods"].items()}
     except (OSError, ValueError, KeyError, TypeError) as e:
         raise PredictError(f"thresholds file {path} cannot be read ({type(e).__name__}: {e})") from None
+    fitted_on = doc.get("ckpt_path")
+    if fitted_on is not None and Path(fitted_on).expanduser().resolve() != ckpt.resolve():
+        log.warning("%s holds the thresholds of %s, not of %s", path, fitted_on, ckpt)
+    return methods
 
 
 def list_frames(folder: Path) -> list[Path]:
@@ -277,7 +284,7 @@ def load(ckpt_path: str | Path, device: str = "auto", ood: str = "auto",
     path = Path(thresholds).expanduser() if thresholds is not None else run_dir / THRESHOLDS_FILE
     if thresholds is not None and not path.is_file():
         raise PredictError(f"thresholds={str(thresholds)!r} does not exist")
-    stored = read_thresholds(path) if path.is_file() else None
+    stored = read_thresholds(path, ckpt) if path.is_file() else None
     choice = choose_ood(str(ood), stored, (cfg.get("ood") or {}).get("name"), path)
     return Predictor(module, cfg.get("data"), run_dir, choice, dev)
 

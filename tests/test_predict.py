@@ -2,6 +2,7 @@
 stored DT threshold decides ``accepted``, manifests give the same rows, user mistakes get a message."""
 import csv
 import json
+import logging
 from pathlib import Path
 
 import cv2
@@ -96,7 +97,7 @@ def test_manifest_and_load_predict_match_the_folder(run, tmp_path):
     assert [r["r00"] for r in by_npy] == [r["r00"] for r in by_folder] and by_npy[0]["path2"] == ""
 
 
-def test_the_any_rule_of_dt_and_swap_applies_from_its_stored_fitting_scores(run, tmp_path):
+def test_the_any_rule_of_dt_and_swap_applies_from_its_stored_fitting_scores(run, tmp_path, caplog):
     """eval.py ood=any stores its members' fitting scores (the training pairs of 02): predict on 02's frames
     finds each pair's DT score among them, and accepts a pair iff every member's level is at most q."""
     root, run_dir = run
@@ -109,6 +110,10 @@ def test_the_any_rule_of_dt_and_swap_applies_from_its_stored_fitting_scores(run,
     entry = stored["methods"]["any"]
     assert entry["threshold"] == 0.5 and entry["options"] == {"methods": ["dt", "swap"]}
     model = rotlearn.load(ckpt, device="cpu", thresholds=tmp_path / "eval" / THRESHOLDS_FILE)
+    best = next((run_dir / "checkpoints").glob("best-*.ckpt"))
+    with caplog.at_level(logging.WARNING, logger="rotlearn.predict"):
+        rotlearn.load(best, device="cpu", thresholds=tmp_path / "eval" / THRESHOLDS_FILE)
+    assert f"holds the thresholds of {ckpt}, not of {best}" in caplog.text
     frames = sorted((root / "sequences" / "02" / "image_2").glob("*.png"))
     out = model.predict(list(zip(frames[:-1], frames[1:])), batch_size=2)
     fit_dt = torch.tensor(entry["fit_scores"]["dt"], dtype=torch.float64)

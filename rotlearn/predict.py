@@ -25,6 +25,7 @@ import torch
 from torch.utils.data import DataLoader
 
 from rotlearn.data.images import IMAGE_SUFFIXES, FrameStore, PairDataset
+from rotlearn.errors import ConfigError
 from rotlearn.evaluate import THRESHOLDS_FILE, training_run_config
 from rotlearn.module import RotationModule, load_rotation_module
 from rotlearn.ood import OODMethod, build_ood_method
@@ -45,7 +46,7 @@ BELIEF_COLUMNS = ("concentration", "entropy", "radius90_deg")
 OOD_COLUMNS = ("ood_score", "accepted")
 
 
-class PredictError(ValueError):
+class PredictError(ConfigError):
     """A user's mistake (checkpoint, input, option): the message says what was wrong."""
 
 

@@ -108,6 +108,19 @@ def test_named_splits_over_sequences_and_ranges(tmp_path):
     assert torch.allclose(x[0, 0], (torch.from_numpy(small).float() / 255 - 0.45) / 0.25, atol=1e-5)
 
 
+def test_ood_fit_split_val_fits_on_a_validation_flight_held_out_from_training_and_test(tmp_path):
+    write_sequence(tmp_path / "m", "outdoor", seed=1)
+    Rb = write_sequence(tmp_path / "m", "indoor", seed=2)
+    splits = {"train": [{"seq": "outdoor", "frames": [0, 5]}], "val": [{"seq": "indoor"}],
+              "test": [{"seq": "outdoor", "frames": [5, None]}]}
+    m = mav(tmp_path / "m", tmp_path, splits=splits, val_split="val", ood_fit_split="val")
+    fit = torch.cat([b["target"] for b in m.ood_fit_dataloader()]).double()
+    assert angular_distance_deg(fit, rel(Rb, range(7))).max() < 1e-3  # the indoor flight's 7 pairs
+    with pytest.raises(ValueError, match="data.ood_fit_split=val fits the OOD thresholds on the validation split, "
+                                         "which here is a test split; set data.val_split"):
+        mav(tmp_path / "m", tmp_path, splits=splits, ood_fit_split="val")  # val_split null: the first test split
+
+
 def test_default_split_by_fraction_and_root_as_one_sequence(tmp_path):
     write_sequence(tmp_path / "m", "V1_01", n_frames=10)
     m = mav(tmp_path / "m" / "V1_01", tmp_path)

@@ -202,10 +202,22 @@ def uncertainty_scores(res: dict[str, torch.Tensor], methods: list[tuple[OODMeth
     return scores
 
 
+def selective_curves(res: dict[str, torch.Tensor],
+                     methods: list[tuple[OODMethod, list[float]]]) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """The risk-coverage curves ``(coverage, mean error)`` of a split's uncertainty scores
+    (:func:`uncertainty_scores`) and, where there is one, the oracle's (``oracle``)."""
+    curves = {name: risk_coverage(s, res["err_deg"]) for name, s in uncertainty_scores(res, methods).items()}
+    if curves:
+        curves["oracle"] = oracle_risk_coverage(res["err_deg"])
+    return curves
+
+
 def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[OODMethod, list[float]]],
-                  thresholds: dict[str, list[float]], calibrated: dict[str, torch.Tensor] | None = None) -> dict[str, float]:
+                  thresholds: dict[str, list[float]], calibrated: dict[str, torch.Tensor] | None = None,
+                  curves: dict[str, tuple[torch.Tensor, torch.Tensor]] | None = None) -> dict[str, float]:
     """The metrics of one split from its per-sample outputs ``res`` (see the module docstring) and, with
-    ``calibrated``, those of the calibrated belief (:func:`calibrated_outputs`)."""
+    ``calibrated``, those of the calibrated belief (:func:`calibrated_outputs`); ``curves``: the split's
+    :func:`selective_curves`, computed here if not given."""
     metrics = {error_key(split, "loss"): float(res["loss"].double().mean()), **error_summary(res["err_deg"], split)}
     if "log_likelihood" in res:
         metrics.update(belief_metrics(res, lambda stat: error_key(split, stat)))
@@ -213,9 +225,12 @@ def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[
         metrics.update(belief_metrics(calibrated, lambda stat: calibrated_key(split, stat)))
     corrupted = res["corrupted"]
     metrics[error_key(split, "corrupted_pct")] = 100.0 * float(corrupted.float().mean())
-    for name, scores in uncertainty_scores(res, methods).items():
-        metrics.update({ood_key(split, name, stat): value for stat, value in selective_metrics(scores, res["err_deg"]).items()})
-    for name, stats in reference_selective_metrics(res["err_deg"]).items():
+    curves = selective_curves(res, methods) if curves is None else curves
+    oracle = float(curves["oracle"][1].mean()) if "oracle" in curves else None
+    selective = {name: selective_metrics(scores, res["err_deg"], oracle, curves[name][1])
+                 for name, scores in uncertainty_scores(res, methods).items()}
+    selective.update(reference_selective_metrics(res["err_deg"], oracle))
+    for name, stats in selective.items():
         metrics.update({ood_key(split, name, stat): value for stat, value in stats.items()})
     for method, qs in methods:
         scores = res[f"score/{method.name}"]
@@ -230,21 +245,15 @@ def split_metrics(split: str, res: dict[str, torch.Tensor], methods: list[tuple[
 CURVE_POINTS = 1000
 
 
-def risk_coverage_rows(outputs: dict[str, dict[str, torch.Tensor]],
-                       methods: list[tuple[OODMethod, list[float]]]) -> list[tuple[str, str, float, float]]:
-    """The rows of ``risk_coverage.csv``: ``(score, split, coverage, err_mean_kept_deg)`` for every
-    uncertainty score of every split (:func:`uncertainty_scores`) and, where there is one, the oracle's;
-    at most :data:`CURVE_POINTS` evenly spaced coverages per curve (the last, coverage 1, always)."""
+def risk_coverage_rows(curves: dict[str, dict[str, tuple[torch.Tensor, torch.Tensor]]]) -> list[tuple[str, str, float, float]]:
+    """The rows of ``risk_coverage.csv``: ``(score, split, coverage, err_mean_kept_deg)`` of every split's
+    :func:`selective_curves` (``{split: curves}``), at most :data:`CURVE_POINTS` evenly spaced coverages per
+    curve (the last, coverage 1, always)."""
     rows = []
-    for split, res in outputs.items():
-        scores = uncertainty_scores(res, methods)
-        curves = {name: risk_coverage(s, res["err_deg"]) for name, s in scores.items()}
-        if scores:
-            curves["oracle"] = oracle_risk_coverage(res["err_deg"])
-        n = len(res["err_deg"])
-        keep = torch.linspace(0, n - 1, min(n, CURVE_POINTS)).round().long()
-        rows += [(name, split, float(c), float(e)) for name, (cov, err) in curves.items()
-                 for c, e in zip(cov[keep], err[keep])]
+    for split, split_curves in curves.items():
+        for name, (cov, err) in split_curves.items():
+            keep = torch.linspace(0, len(cov) - 1, min(len(cov), CURVE_POINTS)).round().long()
+            rows += [(name, split, float(c), float(e)) for c, e in zip(cov[keep], err[keep])]
     return rows
 
 
@@ -339,21 +348,22 @@ def evaluate_model(module: RotationModule, datamodule, trainer: L.Trainer,
         scale = fit_temperature(module.rep, calibration_set["params"], calibration_set["target"])
         metrics[CALIBRATION_SCALE_KEY] = scale
         calibrated = {split: calibrated_outputs(module.rep, res, scale, seed) for split, res in outputs.items()}
+    curves = {split: selective_curves(res, methods) for split, res in outputs.items()}
     for split, res in outputs.items():
-        metrics.update(split_metrics(split, res, methods, thresholds, calibrated.get(split)))
+        metrics.update(split_metrics(split, res, methods, thresholds, calibrated.get(split), curves[split]))
     primary = next(iter(outputs))
     if primary != TEST_SPLIT:  # the first (clean) split of a data module with named splits is also `test`
         for stat in ("loss", *ERROR_STATS):
             metrics[error_key(TEST_SPLIT, stat)] = metrics[error_key(primary, stat)]
     write_test_errors(out_dir / TEST_ERRORS_FILE, test_error_rows(outputs, corruption_kinds(datamodule)))
-    curves = risk_coverage_rows(outputs, methods)
-    if curves:
+    rows = risk_coverage_rows(curves)
+    if rows:
         with (out_dir / RISK_COVERAGE_FILE).open("w", newline="") as f:
             writer = csv.writer(f)
             writer.writerow(["method", "split", "coverage", "err_mean_kept_deg"])
-            writer.writerows(curves)
+            writer.writerows(rows)
     if plots:
-        write_plots(out_dir, fit, outputs, curves, thresholds, calibrated)
+        write_plots(out_dir, fit, outputs, rows, thresholds, calibrated)
     if trainer.logger is not None:
         trainer.logger.log_metrics({k: v for k, v in metrics.items() if isinstance(v, float)}, step=trainer.global_step)
     return metrics

@@ -122,15 +122,24 @@ def spearman(scores: torch.Tensor, err_deg: torch.Tensor) -> float:
     return float((a * b).sum()) / denom if denom > 0 else 0.0
 
 
-def selective_metrics(scores: torch.Tensor, err_deg: torch.Tensor) -> dict[str, float]:
+def selective_metrics(scores: torch.Tensor, err_deg: torch.Tensor, oracle_aurc: float | None = None,
+                      curve: torch.Tensor | None = None) -> dict[str, float]:
     """How well ``scores`` (higher = less trusted) rank the errors: ``aurc``, ``eaurc`` (degrees) and
-    ``spearman`` (:func:`aurc`, :func:`eaurc`, :func:`spearman`)."""
-    return {"aurc": aurc(scores, err_deg), "eaurc": eaurc(scores, err_deg), "spearman": spearman(scores, err_deg)}
+    ``spearman`` (:func:`aurc`, :func:`eaurc`, :func:`spearman`). ``oracle_aurc`` (the split's oracle AURC)
+    and ``curve`` (the scores' mean errors of :func:`risk_coverage`), where the caller has them already,
+    are used instead of being computed again."""
+    if len(scores) == 0:
+        return {"aurc": float("nan"), "eaurc": float("nan"), "spearman": float("nan")}
+    area = float((risk_coverage(scores, err_deg)[1] if curve is None else curve).mean())
+    oracle = aurc(err_deg, err_deg) if oracle_aurc is None else oracle_aurc
+    return {"aurc": area, "eaurc": area - oracle, "spearman": spearman(scores, err_deg)}
 
 
-def reference_selective_metrics(err_deg: torch.Tensor) -> dict[str, dict[str, float]]:
+def reference_selective_metrics(err_deg: torch.Tensor, oracle_aurc: float | None = None) -> dict[str, dict[str, float]]:
     """The selective metrics of the two references of a split: ``oracle`` (the error itself: E-AURC 0,
-    Spearman 1) and ``random`` (a score independent of the error: AURC the mean error, Spearman 0)."""
+    Spearman 1) and ``random`` (a score independent of the error: AURC the mean error, Spearman 0);
+    ``oracle_aurc`` as in :func:`selective_metrics`."""
+    oracle = aurc(err_deg, err_deg) if oracle_aurc is None else oracle_aurc
     random_aurc = float(err_deg.double().mean()) if len(err_deg) else float("nan")
-    return {"oracle": selective_metrics(err_deg, err_deg),
-            "random": {"aurc": random_aurc, "eaurc": random_aurc - aurc(err_deg, err_deg), "spearman": 0.0}}
+    return {"oracle": {"aurc": oracle, "eaurc": 0.0 if len(err_deg) else float("nan"), "spearman": spearman(err_deg, err_deg)},
+            "random": {"aurc": random_aurc, "eaurc": random_aurc - oracle, "spearman": 0.0}}

@@ -192,3 +192,43 @@ def test_symsol_run_reports_sym_metrics_per_shape_and_draws_beliefs(tmp_path):
     assert done.returncode == 0 and (tmp_path / "b.png").is_file(), done.stderr[-3000:]
     done = run_script("scripts/plot_belief.py", f"ckpt_path={ckpt}", "source=histogram")
     assert done.returncode == 1 and "source='histogram' is not valid; allowed: samples, grid" in done.stderr
+
+
+def _best_sym_log_likelihood(rep, equivalents: torch.Tensor, starts: int = 2, steps: int = 200) -> float:
+    """The highest ``equivalent_log_likelihood`` of one belief of ``rep`` on ``equivalents`` (K, 3, 3) that Adam
+    finds from ``starts`` random parameters (float64)."""
+    gen = torch.Generator().manual_seed(0)
+    n = torch.tensor([len(equivalents)])
+    best = -math.inf
+    for _ in range(starts):
+        x = (3.0 * torch.randn(1, rep.n_params, generator=gen, dtype=F64)).requires_grad_()
+        opt = torch.optim.Adam([x], lr=0.3)
+        for _ in range(steps):
+            opt.zero_grad()
+            loss = -equivalent_log_likelihood(rep, x, equivalents[None], n).sum()
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            best = max(best, float(equivalent_log_likelihood(rep, x, equivalents[None], n)))
+    return best
+
+
+@pytest.mark.parametrize("name", ["A", "fisher"])
+def test_one_bingham_cannot_beat_uniform_on_the_cylinder_but_can_on_the_cone(name):
+    """The cylinder's equivalents (two circles of rotations: about its axis, and those composed with a
+    half-turn) are, as unit quaternions, two orthogonal great circles of S^3, so the mean of ``q q^T`` over
+    them is ``I / 4``, the uniform belief's: for any Bingham ``exp(-q^T A q) / N(A)`` the mean log density
+    over the set is ``-tr(A)/4 - log N(A) <= 0`` by Jensen (``log N(A) >= -E_uniform[q^T A q]``), i.e. never above
+    the uniform belief's 0. The cone's single circle has no such bound. Checked here by optimisation, not by
+    the formula: the best single Bingham Adam finds scores <= 1e-6 on the cylinder and > 3 nats on the cone
+    (and a two-component mixture, one per circle, scores > 3 on the cylinder)."""
+    from rotlearn.data.symsol_shapes import symmetry_group
+
+    R0 = unitquat_to_rotmat(torch.tensor([0.3, -0.5, 0.1, 0.8], dtype=F64) / math.sqrt(0.99))
+    cyl = R0 @ torch.from_numpy(symmetry_group("cyl"))
+    cone = R0 @ torch.from_numpy(symmetry_group("cone"))
+    rep = build_representation(name)
+    assert _best_sym_log_likelihood(rep, cyl) <= 1e-6
+    assert _best_sym_log_likelihood(rep, cone) > 3.0
+    mix = build_representation("A_mix", k=2)
+    assert _best_sym_log_likelihood(mix, cyl) > 3.0

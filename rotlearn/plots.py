@@ -266,3 +266,42 @@ def plot_shift_auroc(rows: list[list[Any]], path: Path, title: str = "") -> None
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
+
+
+def _row_label(header: list[str], row: list[Any], n_keys: int) -> str:
+    """The first key column's value, then the other key columns as ``(key=value, ...)``."""
+    rest = ", ".join(f"{k}={v}" for k, v in zip(header[1:n_keys], row[1:n_keys]))
+    return f"{row[0]} ({rest})" if rest else str(row[0])
+
+
+def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]], n_keys: int) -> None:
+    """The SYMSOL study's figure from :func:`rotlearn.results.symsol_table`'s ``header`` / ``rows`` (the
+    first ``n_keys`` columns name a row, e.g. ``A (trainer.max_epochs=20)``): per shape and for the whole split ("all") one bar per row, on
+    ``ax_ll`` the mean log-likelihood over the equivalents (Haar-normalised: uniform 0), on ``ax_err`` the
+    median error (deg) to the nearest equivalent. Each bar's gid is ``"<stat>:<row label>:<shape>"``."""
+    shapes = [h.removesuffix(" LL") for h in header if h.endswith(" LL")] + ["all"]
+    width = 0.8 / max(len(rows), 1)
+    for i, row in enumerate(rows):
+        label = _row_label(header, row, n_keys)
+        for ax, stat in ((ax_ll, "LL"), (ax_err, "median")):
+            heights = [row[header.index(stat if s == "all" else f"{s} {stat}")] for s in shapes]
+            bars = ax.bar(np.arange(len(shapes)) + (i - (len(rows) - 1) / 2) * width, heights, width,
+                          color=f"C{i}", label=label)
+            for bar, shape in zip(bars, shapes):
+                bar.set_gid(f"{stat}:{label}:{shape}")
+    ax_ll.axhline(0.0, color="k", lw=0.8)
+    ax_ll.set(ylabel="log-likelihood of the equivalents (uniform = 0)", title="belief on the equivalent set")
+    ax_err.set(ylabel="median error to the nearest equivalent (deg)", title="mode")
+    for ax in (ax_ll, ax_err):
+        ax.set_xticks(range(len(shapes)), shapes)
+        ax.grid(True, axis="y", alpha=0.3)
+    ax_ll.legend(fontsize="small")
+
+
+def plot_symsol(header: list[str], rows: list[list[Any]], n_keys: int, path: Path) -> None:
+    """:func:`draw_symsol` on a new two-panel figure, saved to ``path``."""
+    fig, (ax_ll, ax_err) = plt.subplots(1, 2, figsize=(12, 4))
+    draw_symsol(ax_ll, ax_err, header, rows, n_keys)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

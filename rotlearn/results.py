@@ -209,3 +209,43 @@ def fig5b_table(runs: list[dict[str, Any]]) -> tuple[list[str], list[list[Any]]]
         rows.append([*values, len(group), "/".join(map(str, iters)), int(pooled.size), *stats,
                      PUBLISHED_SHAPENET.get(str(values[0]), "-")])
     return header, rows
+
+
+#: The per-sample SYMSOL statistics of a run's metrics.json (``<split>[/<shape>]/sym/<stat>``,
+#: rotlearn.symmetry_metrics) and their table columns, in table order.
+SYM_STATS = {"log_likelihood": "LL", "spread_deg": "spread", "err_median_deg": "median", "acc15_pct": "acc15"}
+
+
+def symsol_shapes(runs: list[dict[str, Any]], split: str = "test") -> list[str]:
+    """The shapes with per-shape symmetry metrics in any run's ``split``, in the order of the runs'
+    ``data.shapes`` (then any others, sorted)."""
+    found = {k.split("/")[1] for r in runs for k in r
+             if k.startswith(f"{split}/") and k.endswith("/sym/err_median_deg") and k.count("/") == 3}
+    ordered = [s for r in runs for s in (_get(r["_cfg"], "data.shapes") or []) if s in found]
+    return list(dict.fromkeys(ordered + sorted(found)))
+
+
+def symsol_table(runs: list[dict[str, Any]], split: str = "test") -> tuple[list[str], list[list[Any]]]:
+    """The SYMSOL table: per group of runs (:func:`table_keys`, representation first), the trials, then for
+    each shape and for the whole split the mean over trials of each :data:`SYM_STATS` (a point
+    representation has no log-likelihood or spread: NaN), the whole split's log-likelihood's standard
+    deviation over trials (0 for one trial) and in IPDF's convention (minus log pi^2), and the mean training
+    time (s) per trial."""
+    from rotlearn.symmetry_metrics import LOG_PI2  # here: the other tables need no torch
+
+    keys, shapes = table_keys(runs), symsol_shapes(runs, split)
+    scopes = [(f"{split}/{shape}/sym", f"{shape} ") for shape in shapes] + [(f"{split}/sym", "")]
+    header = [column_name(k) for k in keys] + ["trials"]
+    header += [f"{label}{column}" for _, label in scopes for column in SYM_STATS.values()]
+    header += ["LL sd", "LL (IPDF)", "train s"]
+    rows = []
+    for values, group in group_runs(runs, keys).items():
+        def mean(key: str) -> float:
+            a = np.array([r.get(key, np.nan) for r in group], dtype=float)
+            return float(a.mean())
+
+        stats = [mean(f"{scope}/{stat}") for scope, _ in scopes for stat in SYM_STATS]
+        ll = np.array([r.get(f"{split}/sym/log_likelihood", np.nan) for r in group], dtype=float)
+        rows.append([*values, len(group), *stats, float(ll.std()), float(ll.mean() - LOG_PI2),
+                     mean("train_time_s")])
+    return header, rows

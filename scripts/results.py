@@ -3,9 +3,11 @@
     python scripts/results.py outputs/wahba_fig3/multiruns/<time> --fig3
     python scripts/results.py outputs/wahba_fig4/multiruns/<time> --fig4
     python scripts/results.py outputs/shapenet_fig5/multiruns/<time> --fig5b
+    python scripts/results.py <folder of symsol runs> --symsol
 
 Writes results.md, results.csv (and fig3.png / fig4.png / fig5b.png + fig5b.md, the ShapeNet table beside
-the published numbers) into the directory (or --out).
+the published numbers) into the directory (or --out); --symsol writes symsol.md, symsol.csv and symsol.png (the SYMSOL protocol's metrics per shape
+and representation).
 """
 import argparse
 import sys
@@ -13,8 +15,17 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rotlearn.plots import plot_error_boxes, plot_fig5b, plot_learning_curves  # noqa: E402
-from rotlearn.results import collect_runs, fig5b_table, summarize, to_markdown, write_csv  # noqa: E402
+from rotlearn.plots import plot_error_boxes, plot_fig5b, plot_learning_curves, plot_symsol  # noqa: E402
+from rotlearn.results import (  # noqa: E402
+    collect_runs,
+    fig5b_table,
+    summarize,
+    symsol_shapes,
+    symsol_table,
+    table_keys,
+    to_markdown,
+    write_csv,
+)
 
 
 def main() -> int:
@@ -26,6 +37,9 @@ def main() -> int:
     parser.add_argument("--fig4", action="store_true", help="plot Fig. 4 (error box plots per phi_max)")
     parser.add_argument("--fig5b", action="store_true",
                         help="plot Fig. 5b (ShapeNet: held-out error percentiles per epoch, final test error boxes)")
+    parser.add_argument("--symsol", action="store_true",
+                        help="the SYMSOL table and figure (per shape: log-likelihood of the equivalents, spread, "
+                             "median error to the nearest, Acc@15)")
     parser.add_argument("--box-by", default="data.phi_max", help="config key on the x axis of the box plot")
     parser.add_argument("--curves-by", default="rep.name",
                         help="--fig3: comma-separated config keys, one learning curve per combination of their values")
@@ -61,6 +75,18 @@ def main() -> int:
                                       "(deg); published: mean test errors of other papers, their own budgets.\n")
         write_csv(out / "fig5b.csv", header, rows)
         print(f"\n{table}\nwrote {out / 'fig5b.png'}, {out / 'fig5b.md'}")
+    if args.symsol:
+        if not symsol_shapes(runs):
+            print(f"no run under {args.root} has per-shape symmetry metrics (data=symsol)", file=sys.stderr)
+            return 1
+        header, rows = symsol_table(runs)
+        table = to_markdown(header, rows)
+        (out / "symsol.md").write_text(table + "\n\nPer shape and overall: the mean over trials of each run's test "
+                                       "statistic; LL: log-likelihood of the equivalent rotations (Haar, uniform 0; IPDF's "
+                                       "convention 2.29 lower), spread and median in degrees, acc15 in %.\n")
+        write_csv(out / "symsol.csv", header, rows)
+        plot_symsol(header, rows, len(table_keys(runs)), out / "symsol.png")
+        print(f"\n{table}\nwrote {out / 'symsol.png'}, {out / 'symsol.md'}")
     return 0
 
 

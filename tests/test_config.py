@@ -443,6 +443,18 @@ def check_belief_shapenet(c):
     assert c["trainer"]["max_epochs"] == 150 and c["hydra"]["mode"] != "MULTIRUN"
 
 
+def check_belief_shapenet_ipdf(c):
+    """Implicit-PDF on belief_shapenet's data, protocol, schedule, clipping, calibration and OOD methods; its own:
+    256 training queries, evaluation grid level 3, nll alone, peak lr 1e-3 (belief_synthetic_ipdf's)."""
+    b = experiment("belief_shapenet")
+    for key in ("data", "scheduler", "trainer", "calibrate", "ood", "seed"):
+        assert c[key] == b[key], key
+    assert c["choices"]["scheduler"] == b["choices"]["scheduler"] == "onecycle"
+    assert (c["rep"]["name"], c["rep"]["train_queries"], c["rep"]["eval_grid"]) == ("ipdf", 256, 3)
+    assert (c["loss"]["name"], c["loss"]["chordal_weight"], c["optim"]["lr"]) == ("nll", 0.0, 1e-3)
+    assert without(c["optim"], "lr") == without(b["optim"], "lr")
+
+
 IMAGE_SHIFTS = ["erase", "noise", "blur", "brightness", "contrast", "jpeg", "occlusion", "swap"]
 
 

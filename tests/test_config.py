@@ -308,6 +308,19 @@ def check_belief_kitti_demo(c):
     assert (c["optim"]["lr"], demo["optim"]["lr"]) == (2e-3, 1e-3)
 
 
+def check_belief_kitti_demo_ipdf(c):
+    """Implicit-PDF on belief_kitti_demo's network, data, training, validation and test splits, calibration and DT;
+    its own: 256 training queries, grid level 3, nll alone, lr 1e-3 (chosen on validation), DT fitted on 2,000 pairs."""
+    b = experiment("belief_kitti_demo")
+    assert c["model"] == b["model"] and c["trainer"] == b["trainer"] and c["ood"] == b["ood"]
+    assert (c["calibrate"], c["choices"]["data"]) == (b["calibrate"], b["choices"]["data"])
+    assert without(c["data"], "ood_fit_pairs") == without(b["data"], "ood_fit_pairs")
+    assert (c["data"]["ood_fit_pairs"], b["data"]["ood_fit_pairs"]) == (2000, None)
+    assert (c["rep"]["name"], c["rep"]["train_queries"], c["rep"]["eval_grid"]) == ("ipdf", 256, 3)
+    assert (c["loss"]["name"], c["loss"]["chordal_weight"], c["optim"]["lr"]) == ("nll", 0.0, 1e-3)
+    assert without(c["optim"], "lr") == without(b["optim"], "lr")
+
+
 def check_kitti_uncertainty(c):
     """belief_kitti_demo's network and training; thresholds fitted on validation sequence 10 (another scene);
     the recommended score any(dt, swap) at q = 0.85 beside every alternative, the autoencoder left out."""

@@ -278,7 +278,8 @@ def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]], n_keys:
     """The SYMSOL study's figure from :func:`rotlearn.results.symsol_table`'s ``header`` / ``rows`` (the
     first ``n_keys`` columns name a row, e.g. ``A (trainer.max_epochs=20)``): per shape and for the whole split ("all") one bar per row, on
     ``ax_ll`` the mean log-likelihood over the equivalents (Haar-normalised: uniform 0), on ``ax_err`` the
-    median error (deg) to the nearest equivalent. Each bar's gid is ``"<stat>:<row label>:<shape>"``."""
+    median error (deg) to the nearest equivalent; the legend below the figure. Each bar's gid is
+    ``"<stat>:<row label>:<shape>"``."""
     shapes = [h.removesuffix(" LL") for h in header if h.endswith(" LL")] + ["all"]
     width = 0.8 / max(len(rows), 1)
     for i, row in enumerate(rows):
@@ -295,13 +296,13 @@ def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]], n_keys:
     for ax in (ax_ll, ax_err):
         ax.set_xticks(range(len(shapes)), shapes)
         ax.grid(True, axis="y", alpha=0.3)
-    ax_ll.legend(fontsize="small")
+    handles, labels = ax_ll.get_legend_handles_labels()
+    ax_ll.figure.legend(handles, labels, fontsize="small", loc="outside lower center", ncol=min(len(rows), 3))
 
 
 def plot_symsol(header: list[str], rows: list[list[Any]], n_keys: int, path: Path) -> None:
     """:func:`draw_symsol` on a new two-panel figure, saved to ``path``."""
-    fig, (ax_ll, ax_err) = plt.subplots(1, 2, figsize=(12, 4))
+    fig, (ax_ll, ax_err) = plt.subplots(1, 2, figsize=(12, 4.5), layout="constrained")
     draw_symsol(ax_ll, ax_err, header, rows, n_keys)
-    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -269,19 +269,19 @@ def plot_shift_auroc(rows: list[list[Any]], path: Path, title: str = "") -> None
 
 
 def _row_label(header: list[str], row: list[Any], n_keys: int) -> str:
-    """The first key column's value, then the other key columns as ``(key=value, ...)``."""
+    """The first of the ``n_keys`` key columns' value, then the others as ``(key=value, ...)``."""
     rest = ", ".join(f"{k}={v}" for k, v in zip(header[1:n_keys], row[1:n_keys]))
     return f"{row[0]} ({rest})" if rest else str(row[0])
 
 
-def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]], n_keys: int) -> None:
+def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]]) -> None:
     """The SYMSOL study's figure from :func:`rotlearn.results.symsol_table`'s ``header`` / ``rows`` (the
-    first ``n_keys`` columns name a row, e.g. ``A (trainer.max_epochs=20)``): per shape and for the whole split ("all") one bar per row, on
+    columns before ``trials`` name a row, e.g. ``A (trainer.max_epochs=20)``): per shape and for the whole split ("all") one bar per row, on
     ``ax_ll`` the mean log-likelihood over the equivalents (Haar-normalised: uniform 0), on ``ax_err`` the
     median error (deg) to the nearest equivalent; the legend below the figure. Each bar's gid is
     ``"<stat>:<row label>:<shape>"``."""
     shapes = [h.removesuffix(" LL") for h in header if h.endswith(" LL")] + ["all"]
-    width = 0.8 / max(len(rows), 1)
+    width, n_keys = 0.8 / max(len(rows), 1), header.index("trials")
     for i, row in enumerate(rows):
         label = _row_label(header, row, n_keys)
         for ax, stat in ((ax_ll, "LL"), (ax_err, "median")):
@@ -300,9 +300,9 @@ def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]], n_keys:
     ax_ll.figure.legend(handles, labels, fontsize="small", loc="outside lower center", ncol=min(len(rows), 3))
 
 
-def plot_symsol(header: list[str], rows: list[list[Any]], n_keys: int, path: Path) -> None:
+def plot_symsol(header: list[str], rows: list[list[Any]], path: Path) -> None:
     """:func:`draw_symsol` on a new two-panel figure, saved to ``path``."""
     fig, (ax_ll, ax_err) = plt.subplots(1, 2, figsize=(12, 4.5), layout="constrained")
-    draw_symsol(ax_ll, ax_err, header, rows, n_keys)
+    draw_symsol(ax_ll, ax_err, header, rows)
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -240,12 +240,11 @@ def symsol_table(runs: list[dict[str, Any]], split: str = "test") -> tuple[list[
     header += ["LL sd", "LL (IPDF)", "train s"]
     rows = []
     for values, group in group_runs(runs, keys).items():
-        def mean(key: str) -> float:
-            a = np.array([r.get(key, np.nan) for r in group], dtype=float)
-            return float(a.mean())
+        def per_run(key: str) -> np.ndarray:
+            return np.array([r.get(key, np.nan) for r in group], dtype=float)
 
-        stats = [mean(f"{scope}/{stat}") for scope, _ in scopes for stat in SYM_STATS]
-        ll = np.array([r.get(f"{split}/sym/log_likelihood", np.nan) for r in group], dtype=float)
+        stats = [float(per_run(f"{scope}/{stat}").mean()) for scope, _ in scopes for stat in SYM_STATS]
+        ll = per_run(f"{split}/sym/log_likelihood")
         rows.append([*values, len(group), *stats, float(ll.std()), float(ll.mean() - LOG_PI2),
-                     mean("train_time_s")])
+                     float(per_run("train_time_s").mean())])
     return header, rows

@@ -22,7 +22,6 @@ from rotlearn.results import (  # noqa: E402
     summarize,
     symsol_shapes,
     symsol_table,
-    table_keys,
     to_markdown,
     write_csv,
 )
@@ -85,7 +84,7 @@ def main() -> int:
                                        "statistic; LL: log-likelihood of the equivalent rotations (Haar, uniform 0; IPDF's "
                                        "convention 2.29 lower), spread and median in degrees, acc15 in %.\n")
         write_csv(out / "symsol.csv", header, rows)
-        plot_symsol(header, rows, len(table_keys(runs)), out / "symsol.png")
+        plot_symsol(header, rows, out / "symsol.png")
         print(f"\n{table}\nwrote {out / 'symsol.png'}, {out / 'symsol.md'}")
     return 0
 

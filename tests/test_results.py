@@ -21,7 +21,6 @@ from rotlearn.results import (
     summarize,
     symsol_shapes,
     symsol_table,
-    table_keys,
 )
 
 
@@ -120,7 +119,7 @@ def test_symsol_table_and_figure_average_seeds_and_keep_point_rows(tmp_path):
     assert math.isnan(d["tet LL"]) and math.isnan(d["LL"]) and d["cone median"] == 30.0
 
     fig, (ax_ll, ax_err) = plt.subplots(1, 2)
-    draw_symsol(ax_ll, ax_err, header, rows, len(table_keys(runs)))
+    draw_symsol(ax_ll, ax_err, header, rows)
     bars = {p.get_gid(): p.get_height() for ax in (ax_ll, ax_err) for p in ax.patches}
     plt.close(fig)
     assert header[:2] == ["rep", "loss"]  # the rows' labels: "A (loss=nll)", "6D (loss=chordal)"

@@ -247,3 +247,39 @@ def test_component_log_normalizers_against_haar_monte_carlo_and_log_normalizer_r
         assert exact.shape == (3,) and bool(((exact - mc).abs() < 4 * se).all()) and float(se.max()) < 0.05
     with pytest.raises(TypeError, match=r"one normaliser per component.*component_log_normalizers\(x\)"):
         rep.log_normalizer(x)
+
+
+def test_reused_normalisers_change_no_value_or_gradient():
+    """The kept normalisers of the last input (module docstring, "Cost") against a fresh representation per
+    call: a training step's loss then mode, an evaluation's no-grad calls, a gradient after a no-grad call
+    on the same tensor, two backward passes on one tensor, an in-place change of the input, a new scale."""
+    kept = build_representation("A_mix", k=4)
+
+    def fresh(method, *args, **kwargs):
+        return getattr(build_representation("A_mix", k=4), method)(*args, **kwargs)
+
+    x = torch.stack([moderate_mixture(4, seed) for seed in range(3)]).requires_grad_()
+    R = haar(3, 11)
+    nll = build_loss("nll")
+    loss = nll(RotationPrediction(kept, x), R).sum()  # the training step: the loss, then the mode
+    assert torch.equal(kept.to_rotmat(x), fresh("to_rotmat", x))
+    (g,) = torch.autograd.grad(loss, x)
+    (g_fresh,) = torch.autograd.grad(nll(RotationPrediction(build_representation("A_mix", k=4), x), R).sum(), x)
+    assert torch.equal(g, g_fresh)
+    with torch.no_grad():  # an evaluation: log-likelihood, dispersion, entropy of one batch
+        y = x.detach().clone()
+        for method, args in (("log_prob", (y, R)), ("dispersion", (y,)), ("entropy", (y,))):
+            assert torch.equal(getattr(kept, method)(*args), fresh(method, *args))
+    z = x.detach().clone()
+    kept.log_prob(z, R).sum()  # no gradient: kept without a graph
+    z.requires_grad_()
+    for _ in range(2):  # a gradient after it, twice on one tensor: each call has its own graph
+        (gz,) = torch.autograd.grad(kept.log_prob(z, R).sum(), z)
+        (gz_fresh,) = torch.autograd.grad(fresh("log_prob", z, R).sum(), z)
+        assert torch.equal(gz, gz_fresh) and bool(gz.abs().sum() > 0)
+    with torch.no_grad():
+        y = x.detach().clone()
+        kept.log_prob(y, R)
+        y[:, 0] += 1.0  # in place: a new version, new normalisers
+        assert torch.equal(kept.log_prob(y, R), fresh("log_prob", y, R))
+        assert torch.equal(kept.log_prob(y, R, scale=0.5), fresh("log_prob", y, R, scale=0.5))

@@ -153,6 +153,12 @@ class BeliefRepresentation(Representation):
         return (at_draws >= at_target.unsqueeze(-1)).to(x.dtype).mean(-1)
 
 
+def value_key(x: torch.Tensor) -> tuple:
+    """What identifies the values of ``x`` while ``x`` is held (its memory, shape, strides, dtype, device and,
+    outside inference mode, its version counter): the key of a representation's memo of its last input."""
+    return (x.data_ptr(), x.shape, x.stride(), x.dtype, x.device, None if x.is_inference() else x._version)
+
+
 def _unsqueezed(scale):
     """A per-sample ``scale`` tensor (...,) broadcast against (..., n) draws; a float as it is."""
     return scale if isinstance(scale, (int, float)) else torch.as_tensor(scale).unsqueeze(-1)

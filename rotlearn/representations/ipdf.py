@@ -45,7 +45,7 @@ from torch import nn
 
 from rotlearn.errors import ConfigError
 from rotlearn.options import IPDF_HIDDEN, IpdfRep
-from rotlearn.representations.base import REPRESENTATIONS, BeliefRepresentation
+from rotlearn.representations.base import REPRESENTATIONS, BeliefRepresentation, value_key
 from rotlearn.so3 import random_rotmat, rotvec_to_rotmat
 from rotlearn.so3.grids import covering_radius_bound, so3_grid, so3_grid_cells, so3_grid_size, twist_spacing
 from rotlearn.so3.random import random_rotvec_haar_ball
@@ -187,8 +187,7 @@ class ImplicitPDF(BeliefRepresentation, nn.Module):
         level = self.eval_grid if level is None else level
         cacheable = not (torch.is_grad_enabled() and x.requires_grad)
         if cacheable:
-            key = (level, x.data_ptr(), x.shape, x.stride(), x.dtype, x.device,
-                   None if x.is_inference() else x._version, self._weights_state())
+            key = (level, value_key(x), self._weights_state())
             if self._cached is not None and self._cached[1] == key:
                 return self._cached[2]
         with torch.set_grad_enabled(not cacheable):

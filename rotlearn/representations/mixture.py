@@ -7,7 +7,7 @@ block and weight ``w_j = softmax(logits)_j``.
 
 Density (w.r.t. the Haar measure of SO(3) of mass 1, as every belief of :mod:`rotlearn.representations`):
 ``log p(R) = logsumexp_j (log w_j + log p_j(R))`` with each component's exact Bingham log-density
-(:func:`rotlearn.so3.bingham_nll`, the normaliser of :mod:`rotlearn.so3.bingham_normalizer`).
+(``-q^T A_j q`` minus the normaliser of :mod:`rotlearn.so3.bingham_normalizer`).
 ``scale`` multiplies every component's ``A_j`` (the weights do not change). With ``k = 1`` the belief is
 rep A's belief of the first 10 (11) parameters exactly.
 
@@ -21,6 +21,14 @@ rep A's belief of the first 10 (11) parameters exactly.
   deterministic, so that thresholds fitted as quantiles are not blurred by Monte Carlo noise, and it
   falls as mass spreads over several modes as well as when each mode widens (docs/belief.md).
 - ``hdr_mass``: the interface's Monte Carlo default (samples and ``log_prob``).
+
+Cost. The ``k`` normalisers of a belief dominate its evaluation (about 25 us each on one CPU core, against
+1-2 us for an eigen-solve), and a batch asks for them several times (the training loss and the mode of
+``train/err_mean_deg``; the log-likelihood, mode, dispersion and entropy of an evaluation). At ``scale = 1``
+the normalisers of the last ``x`` are therefore kept (``x`` held with them, recognised by its memory, shape,
+strides and version, as :meth:`rotlearn.representations.ImplicitPDF.grid_logits` does) and reused by
+every later call on the same values that needs no gradient through them; a call that needs one (a loss
+on ``x`` requiring grad) computes them afresh, so that each backward pass has a graph of its own.
 
 Training (``loss=nll``). A mixture fitted by its likelihood alone tends to collapse: components that start
 alike get alike gradients, and on a symmetric object's 12 targets every component stays at the uniform
@@ -36,16 +44,9 @@ from __future__ import annotations
 import torch
 
 from rotlearn.options import AMixRep
-from rotlearn.representations.base import REPRESENTATIONS, BeliefRepresentation, _unsqueezed
+from rotlearn.representations.base import REPRESENTATIONS, BeliefRepresentation, value_key
 from rotlearn.representations.bingham import SymmetricMatrix, _scaled
-from rotlearn.so3 import (
-    bingham_nll,
-    bingham_sample,
-    log_bingham_normalizer,
-    rotmat_to_unitquat,
-    symmat_eigvals,
-    unitquat_to_rotmat,
-)
+from rotlearn.so3 import bingham_sample, log_bingham_normalizer, rotmat_to_unitquat, symmat_eigvals, unitquat_to_rotmat
 from rotlearn.so3.bingham_normalizer import LOG_AREA_S3
 
 #: The seed of the Monte Carlo entropy's draws (fixed: the entropy of a belief is the same on every call).
@@ -77,6 +78,7 @@ class BinghamMixture(BeliefRepresentation):
         self.component = SymmetricMatrix(solver, gap_eps_rel, concentration)
         self.k, self.entropy_samples, self.wta_weight = k, entropy_samples, float(wta_weight)
         self.n_params = k * (self.component.n_params + 1)
+        self._memo: tuple | None = None  # (x, value_key(x), log normalisers): the module docstring's "Cost"
 
     def components(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(..., n_params) -> the components' rep-A parameters (..., k, 10 or 11) and log-weights (..., k)."""
@@ -92,18 +94,30 @@ class BinghamMixture(BeliefRepresentation):
             scale = torch.as_tensor(scale, dtype=A.dtype, device=A.device).unsqueeze(-1)  # per sample -> per component
         return _scaled(A, scale), log_w
 
-    def _joint_q(self, A: torch.Tensor, log_w: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
-        """Matrices (..., k, 4, 4), log-weights (..., k), unit quaternions (..., 4) -> (..., k) ``log w_j + log p_j``.
+    def _terms(self, x: torch.Tensor, scale=1.0) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(..., n_params) -> the matrices ``scale * A_j`` (..., k, 4, 4), log-weights (..., k) and
+        :meth:`component_log_normalizers` (..., k), the last reused where they may be (module docstring, "Cost")."""
+        A, log_w = self.component_matrices(x, scale)
+        needs_grad = torch.is_grad_enabled() and (x.requires_grad or A.requires_grad)
+        key = value_key(x) if isinstance(scale, (int, float)) and scale == 1 else None
+        if key is not None and not needs_grad and self._memo is not None and self._memo[1] == key:
+            return A, log_w, self._memo[2].detach()
+        log_c = log_bingham_normalizer(-symmat_eigvals(A)) - LOG_AREA_S3
+        if key is not None:
+            self._memo = (x, key, log_c)
+        return A, log_w, log_c
 
-        Each component's normaliser is computed once for its own batch shape (``bingham_nll`` takes the
-        eigenvalues of ``A`` unexpanded), so many rotations per belief cost one normaliser per component.
-        """
-        return log_w + LOG_AREA_S3 - bingham_nll(A, q.to(A.dtype).unsqueeze(-2))
+    @staticmethod
+    def _joint_q(A: torch.Tensor, log_w: torch.Tensor, log_c: torch.Tensor, q: torch.Tensor) -> torch.Tensor:
+        """Matrices (..., k, 4, 4), log-weights and log-normalisers (..., k) of the components, unit quaternions
+        (..., 4) -> (..., k) ``log w_j + log p_j = log w_j - q^T A_j q - log c_j`` (broadcast: many rotations per
+        belief cost no normaliser)."""
+        q = q.to(A.dtype).unsqueeze(-2)
+        return log_w - torch.einsum("...i,...ij,...j->...", q, A, q) - log_c
 
     def joint_log_probs(self, x: torch.Tensor, R: torch.Tensor, scale=1.0) -> torch.Tensor:
         """(..., n_params), (..., 3, 3) -> (..., k) ``log w_j + log p_j(R)`` per component (Haar-normalised)."""
-        A, log_w = self.component_matrices(x, scale)
-        return self._joint_q(A, log_w, rotmat_to_unitquat(R))
+        return self._joint_q(*self._terms(x, scale), rotmat_to_unitquat(R))
 
     def log_prob(self, x: torch.Tensor, R: torch.Tensor, scale=1.0) -> torch.Tensor:
         """(..., n_params), (..., 3, 3) -> (...,) ``logsumexp_j (log w_j + log p_j(R))`` (Haar-normalised; uniform: 0)."""
@@ -112,8 +126,7 @@ class BinghamMixture(BeliefRepresentation):
     def component_log_normalizers(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
         """(..., n_params) -> (..., k) each component's ``log int_SO(3) exp(-q^T (scale A_j) q) dR`` (Haar
         measure of mass 1): ``log p_j(R) = -q^T A_j q - component_log_normalizers(x)_j``."""
-        A, _ = self.component_matrices(x, scale)
-        return log_bingham_normalizer(-symmat_eigvals(A)) - LOG_AREA_S3
+        return self._terms(x, scale)[2]
 
     def log_normalizer(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:
         """Refused: a mixture's density ``sum_j w_j exp(-q^T A_j q) / c_j`` has no single normaliser."""
@@ -130,8 +143,9 @@ class BinghamMixture(BeliefRepresentation):
         """(..., n_params) -> (..., 4) the mode (xyzw, ``w >= 0``): the component mode of highest mixture density."""
         modes = self.component_modes(x)
         with torch.no_grad():
-            A, log_w = self.component_matrices(x.detach())
-            at_modes = torch.logsumexp(self._joint_q(A.unsqueeze(-4), log_w.unsqueeze(-2), modes.detach()), -1)  # (..., k)
+            A, log_w, log_c = self._terms(x.detach())
+            at_modes = torch.logsumexp(self._joint_q(A.unsqueeze(-4), log_w.unsqueeze(-2), log_c.unsqueeze(-2),
+                                                     modes.detach()), -1)  # (..., k)
             best = at_modes.argmax(-1)
         return torch.gather(modes, -2, best[..., None, None].expand(*best.shape, 1, 4)).squeeze(-2)
 
@@ -183,7 +197,9 @@ class BinghamMixture(BeliefRepresentation):
         n = self.entropy_samples if n is None else n
         generator = torch.Generator(device=x.device).manual_seed(ENTROPY_SEED)
         draws = self.sample(x, n, generator=generator, scale=scale)
-        lp = self.log_prob(x.unsqueeze(-2), draws, scale=_unsqueezed(scale))
+        A, log_w, log_c = self._terms(x, scale)
+        lp = torch.logsumexp(self._joint_q(A.unsqueeze(-4), log_w.unsqueeze(-2), log_c.unsqueeze(-2),
+                                           rotmat_to_unitquat(draws)), -1)  # (..., n)
         return -lp.mean(-1), lp.std(-1) / n ** 0.5
 
     def entropy(self, x: torch.Tensor, scale=1.0) -> torch.Tensor:

@@ -15,6 +15,8 @@ seed: 0
 plots: true
 belief_plots: 4            # beliefs.png: the beliefs of the first n test samples (belief reps; 0: none)
 calibrate: none            # none | temperature: fit the belief's concentration scale on the validation split
+eval_grid: null            # rep=ipdf: the evaluation grid's level (72 * 8^level points) instead of the checkpoint's
+                           # rep.eval_grid (scripts/grid_error.py tells whether a finer one changes the result)
 
 hydra:
   run:

@@ -374,11 +374,11 @@ def fit_cache_path(ckpt_path: str | Path, module: RotationModule, datamodule,
     (:func:`rotlearn.artifacts.eval_cache_dir`), ``ood_fit_<key>.pt``.
 
     ``key`` digests :data:`FIT_CACHE_VERSION`, the checkpoint file (path, size, modification time), the
-    device type, the fitting set's batches (:func:`loader_digest`: reads the data, runs no model) and what
+    device type, the representation's options as evaluated (its ``repr``: e.g. ipdf's ``eval_grid``), the fitting set's batches (:func:`loader_digest`: reads the data, runs no model) and what
     each method computes itself (:meth:`OODMethod.cache_key`, after :meth:`OODMethod.prepare`): a changed
     checkpoint, fitting set, autoencoder or ensemble member names another file.
     """
-    key = digest(str(FIT_CACHE_VERSION), stat_digest([ckpt_path]), module.device.type, datamodule.name,
+    key = digest(str(FIT_CACHE_VERSION), stat_digest([ckpt_path]), module.device.type, repr(module.rep), datamodule.name,
                  loader_digest(datamodule.ood_fit_dataloader()), *sorted(p.cache_key() for p in method_producers(methods)))
     return eval_cache_dir(ckpt_path) / f"ood_fit_{key}.pt"
 
@@ -570,6 +570,21 @@ def load_checkpoint(ckpt: Path, device: str) -> RotationModule:
     return load_rotation_module(ckpt, map_location=device)
 
 
+def set_eval_grid(rep, level) -> None:
+    """eval.py's ``eval_grid``: the level of rep ipdf's evaluation grid (None: the checkpoint's); a level for
+    another representation, or one below the minimum, is a ConfigError naming it."""
+    if level is None:
+        return
+    if not hasattr(rep, "eval_grid"):
+        raise ConfigError(f"eval_grid={level!r} sets the evaluation grid of rep=ipdf; the checkpoint's "
+                          f"rep={rep.name!r} has no grid (leave eval_grid unset)")
+    from rotlearn.representations.ipdf import MIN_EVAL_GRID
+
+    if not isinstance(level, int) or isinstance(level, bool) or level < MIN_EVAL_GRID:
+        raise ConfigError(f"eval_grid must be a grid level >= {MIN_EVAL_GRID} (72 * 8^level points), got {level!r}")
+    rep.eval_grid = level
+
+
 def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[str, Any]:
     """Load ``cfg.ckpt_path`` and evaluate it (``eval.py``); writes metrics.json into ``cfg.paths.output_dir``."""
     from rotlearn.data import build_datamodule
@@ -589,6 +604,7 @@ def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[s
         if ood_cfg is not None and ood_cfg.get("q") is not None:
             parse_quantiles(ood_cfg.q)  # fail before loading anything
         module = load_checkpoint(ckpt, device)
+        set_eval_grid(module.rep, cfg.get("eval_grid"))
         data_cfg = resolve_data_config(cfg, user_overrides)
         kwargs = OmegaConf.to_container(data_cfg, resolve=True)
         data_name = kwargs.pop("name")
@@ -603,6 +619,8 @@ def evaluate(cfg: DictConfig, user_overrides: list[str] | None = None) -> dict[s
     write_config(out_dir, OmegaConf.merge(cfg, {"data": data_cfg}))
     metrics = {"rep": module.hparams.rep, "data": data_name, "ood": (ood_cfg or {}).get("name", "none"),
                "ckpt_path": str(ckpt), "seed": seed}
+    if hasattr(module.rep, "eval_grid"):
+        metrics["eval_grid"] = module.rep.eval_grid
     trainer = evaluation_trainer(device, str(out_dir))
     metrics.update(evaluate_model(module, datamodule, trainer, methods, out_dir, plots=bool(cfg.get("plots", True)),
                                   seed=seed, calibrate=calibrate, ckpt_path=ckpt,

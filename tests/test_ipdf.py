@@ -95,6 +95,59 @@ def test_normalisation_converges_with_grid_size():
         assert errors[0] > errors[1] > errors[2] and errors[2] < 1e-3, (s, errors)
 
 
+def test_mean_log_likelihood_by_level_converges_to_the_exact_density():
+    """The N -> 8N check (scripts/grid_error.py) on the matrix Fisher scorer: the piecewise-constant belief's mean
+    log-likelihood at rotations drawn from the Fisher approaches the exact mean of log p (FISHER.log_prob) level by
+    level; eval_grid is restored; levels below the minimum are refused."""
+    F = fisher_matrix((8.0, 4.0, 2.0))
+    rep = fisher_shaped(F, eval_grid=2)
+    R = FISHER.sample(F.reshape(9), 200, generator=torch.Generator().manual_seed(3))
+    x = X1.expand(len(R), 1)
+    exact = float(FISHER.log_prob(F.reshape(9), R).mean())
+    by_level = rep.mean_log_likelihood_by_level(x, R, [2, 3, 4], scales=(1.0, 0.5))
+    errors = [abs(by_level[level][0] - exact) for level in (2, 3, 4)]
+    assert errors[0] > errors[1] > errors[2] and errors[2] < 0.02, errors  # measured 0.071, 0.045, 0.011
+    assert rep.eval_grid == 2
+    for j, scale in enumerate((1.0, 0.5)):
+        assert by_level[2][j] == pytest.approx(float(rep.log_prob(x, R, scale=scale).double().mean()), abs=1e-12)
+    with pytest.raises(ConfigError, match="grid levels must be integers >= 2"):
+        rep.mean_log_likelihood_by_level(x[:2], R[:2], [3, 1])
+    assert rep.eval_grid == 2
+
+
+def test_grid_error_script_options():
+    """scripts/grid_error.py's argument checks name the bad option (no checkpoint needed)."""
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location("grid_error", Path(__file__).parents[1] / "scripts" / "grid_error.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    options, overrides = script.parse(["ckpt_path=a.ckpt", "levels=3,4,5", "scale=0.25", "data.n_test=4"])
+    assert options["levels"] == [3, 4, 5] and options["scale"] == 0.25 and overrides == ["data.n_test=4"]
+    for argv, message in ((["n=5"], "ckpt_path is missing"), (["ckpt_path=a", "levels=3;4"], "comma-separated"),
+                          (["ckpt_path=a", "n=0"], "n must be >= 1"), (["ckpt_path=a", "scale=-1"], "scale > 0"),
+                          (["ckpt_path=a", "oops"], "not key=value")):
+        with pytest.raises(ConfigError, match=message):
+            script.parse(argv)
+
+
+def test_eval_py_eval_grid_is_checked():
+    """eval.py's eval_grid: set on rep ipdf; refused for a representation without a grid and below the minimum."""
+    from rotlearn.evaluate import set_eval_grid
+
+    rep = random_scorer(eval_grid=2)
+    set_eval_grid(rep, None)
+    assert rep.eval_grid == 2
+    set_eval_grid(rep, 4)
+    assert rep.eval_grid == 4
+    for bad_rep, level, message in ((build_representation("A"), 3, "rep='A' has no grid"),
+                                    (rep, 1, "eval_grid must be a grid level >= 2"), (rep, "3", "got '3'")):
+        with pytest.raises(ConfigError, match=message):
+            set_eval_grid(bad_rep, level)
+    assert rep.eval_grid == 4
+
+
 def test_log_prob_integrates_to_one_and_entropy_over_haar():
     """E_Haar[p] = 1 within 4 standard errors + 0.01 (the Voronoi cells' volumes are 1 / N to ~1 %), by Monte Carlo over
     1e5 scipy rotations, for a random scorer at temperature 10; E_Haar[-p log p] against the grid entropy;
@@ -398,6 +451,25 @@ def test_cli_train_and_eval_end_to_end(tmp_path):
     for key in ("test/err_mean_deg", "test/log_likelihood", "test/calibrated/log_likelihood"):
         assert e[key] == pytest.approx(m[key], rel=1e-5, abs=1e-6), key
     assert any(k.startswith("test/dt/") for k in e)
+    # scripts/grid_error.py on every test sample: its level-2 rows are the evaluation's log-likelihoods (level 2 is
+    # the checkpoint's grid), raw and at the fitted temperature
+    scale = m["calibration/scale"]
+    proc = run_script("scripts/grid_error.py", f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "n=100000",
+                      "levels=2,3", f"scale={scale!r}", timeout=400)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    rows = [line.split("|")[1:-1] for line in proc.stdout.splitlines() if line.startswith("| 2 ") or line.startswith("| 3 ")]
+    assert [(r[0].strip(), r[1].strip()) for r in rows] == [("2", "4,608"), ("3", "36,864")] * 2
+    assert float(rows[0][3]) == pytest.approx(m["test/log_likelihood"], abs=1e-4)
+    assert float(rows[2][3]) == pytest.approx(m["test/calibrated/log_likelihood"], abs=1e-4)
+    assert float(rows[1][4]) == pytest.approx(float(rows[1][3]) - float(rows[0][3]), abs=2e-4)
+    # eval.py eval_grid=3: the evaluation on the 8N grid gives grid_error.py's level-3 value (a new OOD fitting cache)
+    proc = run_script("eval.py", f"ckpt_path={run / 'checkpoints' / 'last.ckpt'}", "ood=dt", "eval_grid=3",
+                      "plots=false", f"hydra.run.dir={tmp_path / 'eval3'}", timeout=400)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    e3 = json.loads((tmp_path / "eval3" / "metrics.json").read_text())
+    assert e3["eval_grid"] == 3 and e["eval_grid"] == 2
+    assert e3["test/log_likelihood"] == pytest.approx(float(rows[1][3]), abs=1e-4)
+    assert len(list((run / "eval_cache").glob("ood_fit_*.pt"))) == 2
 
 
 @pytest.mark.slow

@@ -365,6 +365,30 @@ class ImplicitPDF(BeliefRepresentation, nn.Module):
 
         return mean
 
+    def mean_log_likelihood_by_level(self, x: torch.Tensor, R: torch.Tensor, levels: Sequence[int],
+                                     scales: Sequence[float] = (1.0,)) -> dict[int, list[float]]:
+        """(N, n_params), (N, 3, 3) -> ``{level: [mean log_prob(x, R, scale) for scale in scales]}`` (float64 means)
+        with the evaluation grid of each level in turn: the N -> 8N check of the grid's normalisation error
+        (docs/belief.md). Scored in blocks of at most 2^24 (sample, grid point) pairs, each block's grid once for
+        every scale; ``eval_grid`` is restored afterwards."""
+        bad = [lv for lv in levels if not isinstance(lv, int) or isinstance(lv, bool) or lv < MIN_EVAL_GRID]
+        if bad:
+            raise ConfigError(f"grid levels must be integers >= {MIN_EVAL_GRID}, got {bad[0]!r}")
+        kept, out = self.eval_grid, {}
+        try:
+            with torch.no_grad():
+                for level in levels:
+                    self.eval_grid = level
+                    rows, totals = max(1, 2 ** 24 // so3_grid_size(level)), [0.0] * len(scales)
+                    for i in range(0, len(x), rows):
+                        block, targets = x[i:i + rows], R[i:i + rows]
+                        for j, scale in enumerate(scales):
+                            totals[j] += float(self.log_prob(block, targets, scale=scale).double().sum())
+                    out[level] = [total / max(len(x), 1) for total in totals]
+        finally:
+            self.eval_grid = kept
+        return out
+
     def extra_repr(self) -> str:
         return (f"features={self.n_params}, frequencies={self.frequencies}, train_queries={self.train_queries}, "
                 f"eval_grid={self.eval_grid} ({so3_grid_size(self.eval_grid)} points), "

@@ -1,5 +1,6 @@
 """rep=A_mix, a mixture of Bingham beliefs of rep A, against independent oracles (scipy Haar draws,
 rep A's closed forms, hand-built separated mixtures)."""
+import copy
 import math
 
 import pytest
@@ -263,6 +264,7 @@ def test_reused_normalisers_change_no_value_or_gradient():
     nll = build_loss("nll")
     loss = nll(RotationPrediction(kept, x), R).sum()  # the training step: the loss, then the mode
     assert torch.equal(kept.to_rotmat(x), fresh("to_rotmat", x))
+    copy.deepcopy(kept)  # the kept normalisers hold no graph (an EMA copy of the module deep-copies the rep)
     (g,) = torch.autograd.grad(loss, x)
     (g_fresh,) = torch.autograd.grad(nll(RotationPrediction(build_representation("A_mix", k=4), x), R).sum(), x)
     assert torch.equal(g, g_fresh)

@@ -26,7 +26,7 @@ Cost. The ``k`` normalisers of a belief dominate its evaluation (about 25 us eac
 1-2 us for an eigen-solve), and a batch asks for them several times (the training loss and the mode of
 ``train/err_mean_deg``; the log-likelihood, mode, dispersion and entropy of an evaluation). At ``scale = 1``
 the normalisers of the last ``x`` are therefore kept (``x`` held with them, recognised by its memory, shape,
-strides and version, as :meth:`rotlearn.representations.ImplicitPDF.grid_logits` does) and reused by
+strides and version, as :meth:`rotlearn.representations.ImplicitPDF.grid_logits` does; both kept without a graph) and reused by
 every later call on the same values that needs no gradient through them; a call that needs one (a loss
 on ``x`` requiring grad) computes them afresh, so that each backward pass has a graph of its own.
 
@@ -101,10 +101,10 @@ class BinghamMixture(BeliefRepresentation):
         needs_grad = torch.is_grad_enabled() and (x.requires_grad or A.requires_grad)
         key = value_key(x) if isinstance(scale, (int, float)) and scale == 1 else None
         if key is not None and not needs_grad and self._memo is not None and self._memo[1] == key:
-            return A, log_w, self._memo[2].detach()
+            return A, log_w, self._memo[2]
         log_c = log_bingham_normalizer(-symmat_eigvals(A)) - LOG_AREA_S3
-        if key is not None:
-            self._memo = (x, key, log_c)
+        if key is not None:  # without graphs: only calls that need no gradient read it (and a deepcopy can copy it)
+            self._memo = (x.detach(), key, log_c.detach())
         return A, log_w, log_c
 
     @staticmethod

@@ -25,10 +25,10 @@ rep A's belief of the first 10 (11) parameters exactly.
 Cost. The ``k`` normalisers of a belief dominate its evaluation (about 25 us each on one CPU core, against
 1-2 us for an eigen-solve), and a batch asks for them several times (the training loss and the mode of
 ``train/err_mean_deg``; the log-likelihood, mode, dispersion and entropy of an evaluation). At ``scale = 1``
-the normalisers of the last ``x`` are therefore kept (``x`` held with them, recognised by its memory, shape,
-strides and version, as :meth:`rotlearn.representations.ImplicitPDF.grid_logits` does; both kept without a graph) and reused by
-every later call on the same values that needs no gradient through them; a call that needs one (a loss
-on ``x`` requiring grad) computes them afresh, so that each backward pass has a graph of its own.
+the normalisers of the last ``x`` are therefore kept (``x`` held with them, both without a graph, ``x``
+recognised by its memory, shape, strides and version, as :meth:`rotlearn.representations.ImplicitPDF.grid_logits`
+does) and reused by every later call on the same values that needs no gradient through them; a call that
+needs one (a loss on ``x`` requiring grad) computes them afresh, so that each backward pass has its own graph.
 
 Training (``loss=nll``). A mixture fitted by its likelihood alone tends to collapse: components that start
 alike get alike gradients, and on a symmetric object's 12 targets every component stays at the uniform

@@ -375,11 +375,13 @@ def fit_cache_path(ckpt_path: str | Path, module: RotationModule, datamodule,
 
     ``key`` digests :data:`FIT_CACHE_VERSION`, the checkpoint file (path, size, modification time), the
     device type, the representation's options as evaluated (its ``repr``: e.g. ipdf's ``eval_grid``), the
-    fitting set's batches (:func:`loader_digest`: reads the data, runs no model) and what each method computes itself (:meth:`OODMethod.cache_key`, after :meth:`OODMethod.prepare`): a changed
-    checkpoint, fitting set, autoencoder or ensemble member names another file.
+    fitting set's batches (:func:`loader_digest`: reads the data, runs no model) and what each method computes
+    itself (:meth:`OODMethod.cache_key`, after :meth:`OODMethod.prepare`): a changed checkpoint, grid, fitting
+    set, autoencoder or ensemble member names another file.
     """
     key = digest(str(FIT_CACHE_VERSION), stat_digest([ckpt_path]), module.device.type, repr(module.rep),
-                 datamodule.name, loader_digest(datamodule.ood_fit_dataloader()), *sorted(p.cache_key() for p in method_producers(methods)))
+                 datamodule.name, loader_digest(datamodule.ood_fit_dataloader()),
+                 *sorted(p.cache_key() for p in method_producers(methods)))
     return eval_cache_dir(ckpt_path) / f"ood_fit_{key}.pt"
 
 

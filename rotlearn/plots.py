@@ -274,6 +274,10 @@ def _row_label(header: list[str], row: list[Any], n_keys: int) -> str:
     return f"{row[0]} ({rest})" if rest else str(row[0])
 
 
+#: Characters of legend labels that fit side by side under plot_symsol's 12-inch figure (small font).
+LEGEND_CHARS = 150
+
+
 def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]]) -> None:
     """The SYMSOL study's figure from :func:`rotlearn.results.symsol_table`'s ``header`` / ``rows`` (the
     columns before ``trials`` name a row, e.g. ``A (trainer.max_epochs=20)``): per shape and for the whole split ("all") one bar per row, on
@@ -297,7 +301,9 @@ def draw_symsol(ax_ll, ax_err, header: list[str], rows: list[list[Any]]) -> None
         ax.set_xticks(range(len(shapes)), shapes)
         ax.grid(True, axis="y", alpha=0.3)
     handles, labels = ax_ll.get_legend_handles_labels()
-    ax_ll.figure.legend(handles, labels, fontsize="small", loc="outside lower center", ncol=min(len(rows), 3))
+    widest = max((len(label) for label in labels), default=1)  # columns that fit the figure's width
+    ax_ll.figure.legend(handles, labels, fontsize="small", loc="outside lower center",
+                        ncol=max(1, min(len(rows), 3, LEGEND_CHARS // widest)))
 
 
 def plot_symsol(header: list[str], rows: list[list[Any]], path: Path) -> None:

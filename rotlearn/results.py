@@ -88,14 +88,14 @@ def column_name(key: str) -> str:
 
 def differing_config_keys(runs: list[dict[str, Any]]) -> list[str]:
     """Config keys (dotted) whose values differ between runs, leaving out seeds, the run's own paths
-    (callbacks, logger, trainer.default_root_dir), Hydra's keys and the keys that follow from a group's
-    choice (:data:`CHOICE_KEYS`): one value for each choice, e.g. ``rep.solver`` beside ``rep.name``,
-    ``scheduler.interval`` beside ``scheduler._target_``."""
+    (callbacks, logger, trainer.default_root_dir, the ``ckpt_path`` a resumed run continued from), Hydra's
+    keys and the keys that follow from a group's choice (:data:`CHOICE_KEYS`): one value for each choice,
+    e.g. ``rep.solver`` beside ``rep.name``, ``scheduler.interval`` beside ``scheduler._target_``."""
     flat = [_flatten(_with_defaults(r["_cfg"])) for r in runs]
     keys = sorted({k for f in flat for k in f})
     skip = ("paths.", "hydra.", "task_name", "callbacks.", "logger.", "trainer.default_root_dir")
-    differing = [k for k in keys if not k.startswith(skip) and k != "seed" and not k.endswith(".seed")
-                 and len({f.get(k) for f in flat}) > 1]
+    differing = [k for k in keys if not k.startswith(skip) and k not in ("seed", "ckpt_path")
+                 and not k.endswith(".seed") and len({f.get(k) for f in flat}) > 1]
 
     def follows_its_group(key: str) -> bool:  # e.g. rep.solver, set by rep.name alone (A has it, 6D not)
         prefix, leaf = key.rpartition(".")[::2]

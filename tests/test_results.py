@@ -75,6 +75,25 @@ def test_a_name_group_choice_still_hides_its_options(tmp_path):
     assert differing_config_keys(runs) == ["rep.name"]
 
 
+def test_a_resumed_run_is_not_a_setting(tmp_path):
+    """A run resumed with ckpt_path=last groups with its fresh twin (ckpt_path is where it continued from)."""
+    runs = write_sweep(tmp_path, [["optim.lr=1e-3"], ["optim.lr=1e-3", "ckpt_path=last"], ["optim.lr=2e-3"]])
+    assert differing_config_keys(runs) == ["optim.lr"]
+
+
+@pytest.mark.parametrize("keys, ncol", [(0, 3), (3, 2)])
+def test_the_symsol_legend_takes_as_many_columns_as_fit(keys, ncol):
+    """Three rows named by the representation alone sit side by side; named by three more keys each (67
+    characters) two to a line (planted bug caught: three columns of such labels ran past the figure's edges)."""
+    names = ["data.n_train", "rep.k", "trainer.max_epochs"][:keys]
+    header = ["rep", *names, "trials", "tet LL", "tet median", "LL", "median"]
+    rows = [["A_mix", *[10000 + i] * keys, 1, 1.0, 2.0, 1.0, 2.0] for i in range(3)]
+    fig, (ax_ll, ax_err) = plt.subplots(1, 2)
+    draw_symsol(ax_ll, ax_err, header, rows)
+    assert fig.legends[0]._ncols == ncol
+    plt.close(fig)
+
+
 def test_the_results_table_groups_by_every_differing_key_and_pools_only_seeds(tmp_path):
     """An lr sweep over two seeds: one row per learning rate, its trials the seeds (planted bug caught: the
     table grouped by a fixed key list without optim.lr and pooled the three trials into one row)."""

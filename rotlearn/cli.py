@@ -93,6 +93,40 @@ def choose_training_data(argv: list[str]) -> list[str]:
     return argv
 
 
+def script_options(argv: list[str], defaults: dict[str, Any]) -> tuple[dict[str, Any], list[str]]:
+    """A checkout script's ``key=value`` arguments -> its own options (the keys of ``defaults``, given values as
+    strings, the others their default) and the remaining ones (Hydra overrides); an argument that is not
+    ``key=value``, or no ``ckpt_path``, is a ConfigError naming the options."""
+    options, overrides = dict(defaults), []
+    for arg in argv:
+        key, sep, value = arg.partition("=")
+        if not sep:
+            raise ConfigError(f"argument {arg!r} is not key=value; options: {', '.join(defaults)}, data=..., data.<key>=...")
+        if key in defaults:
+            options[key] = value
+        else:
+            overrides.append(arg)
+    if options.get("ckpt_path") is None:
+        raise ConfigError("ckpt_path is missing: give ckpt_path=<run>/checkpoints/last.ckpt")
+    return options, overrides
+
+
+def checkpoint_datamodule(ckpt: Path, overrides: list[str], conf_dir: Path):
+    """The data module that ``eval.py ckpt_path=<ckpt> <overrides>`` evaluates: the checkpoint's training data
+    (:func:`choose_training_data`, :func:`rotlearn.evaluate.resolve_data_config`) with the ``data.*`` overrides on top,
+    or another data module named by ``data=...``; configs from ``conf_dir``."""
+    from hydra import compose, initialize_config_dir
+
+    from rotlearn.data import build_datamodule
+    from rotlearn.evaluate import resolve_data_config
+
+    overrides = choose_training_data([f"ckpt_path={ckpt}", *overrides])
+    with initialize_config_dir(config_dir=str(Path(conf_dir).resolve()), version_base="1.3"):
+        cfg = compose(config_name="eval", overrides=overrides)
+    kwargs = OmegaConf.to_container(resolve_data_config(cfg, overrides), resolve=True)
+    return build_datamodule(kwargs.pop("name"), **kwargs)
+
+
 def eval_job(cfg: DictConfig) -> None:
     """One evaluation; prints the split metrics and the run directory. A missing checkpoint is refused before
     Lightning is imported (rotlearn.evaluate), so that the mistake is answered in seconds."""

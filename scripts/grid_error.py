@@ -17,13 +17,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hydra import compose, initialize_config_dir  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
-
-import rotlearn.config_schema  # noqa: E402,F401  (registers the config schema before composing)
-from rotlearn.artifacts import checkpoint_file, training_run_config  # noqa: E402
+from rotlearn.artifacts import checkpoint_file  # noqa: E402
+from rotlearn.cli import checkpoint_datamodule, script_options  # noqa: E402
 from rotlearn.errors import ConfigError  # noqa: E402
-from rotlearn.evaluate import resolve_data_config  # noqa: E402
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 #: This script's own options and their defaults (the other arguments are eval.py's Hydra data overrides).
@@ -33,17 +29,7 @@ OPTIONS = {"ckpt_path": None, "n": "100", "levels": None, "scale": "1.0", "devic
 def parse(argv: list[str]) -> tuple[dict, list[str]]:
     """``key=value`` arguments -> this script's options (checked; ``levels`` None: the checkpoint's and the next)
     and the remaining Hydra overrides."""
-    options, overrides = dict(OPTIONS), []
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise ConfigError(f"argument {arg!r} is not key=value; options: {', '.join(OPTIONS)}, data=..., data.<key>=...")
-        if key in OPTIONS:
-            options[key] = value
-        else:
-            overrides.append(arg)
-    if options["ckpt_path"] is None:
-        raise ConfigError("ckpt_path is missing: give ckpt_path=<run>/checkpoints/last.ckpt")
+    options, overrides = script_options(argv, OPTIONS)
     try:
         options["n"] = int(options["n"])
         options["scale"] = float(options["scale"])
@@ -78,26 +64,19 @@ def first_test_samples(module, datamodule, n: int):
 
 
 def main(argv: list[str]) -> list[str]:
-    from rotlearn.data import build_datamodule
     from rotlearn.module import load_rotation_module
     from rotlearn.representations import ImplicitPDF
     from rotlearn.so3.grids import so3_grid_size
 
     options, overrides = parse(argv)
     ckpt = checkpoint_file(options["ckpt_path"])
-    train_cfg = training_run_config(ckpt)
-    if not any(o.startswith("data=") for o in overrides) and train_cfg is not None and "data" in train_cfg:
-        overrides.append(f"data={train_cfg.data.name}")
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="eval", overrides=[f"ckpt_path={ckpt}", *overrides])
     module = load_rotation_module(ckpt, map_location=options["device"]).eval()
     rep = module.rep
     if not isinstance(rep, ImplicitPDF):
         raise ConfigError(f"the checkpoint's rep={module.hparams.rep!r} has an exact normaliser: the grid check is "
                           "for rep=ipdf, whose belief is normalised over a grid")
     levels = options["levels"] or [rep.eval_grid, rep.eval_grid + 1]
-    kwargs = OmegaConf.to_container(resolve_data_config(cfg, overrides), resolve=True)
-    datamodule = build_datamodule(kwargs.pop("name"), **kwargs)
+    datamodule = checkpoint_datamodule(ckpt, overrides, CONF)
     x, R = first_test_samples(module, datamodule, options["n"])
     scales = [1.0] if options["scale"] == 1.0 else [1.0, options["scale"]]
     lines = [f"{ckpt}: mean test log-likelihood of {len(x)} samples (rep.eval_grid of the checkpoint: {rep.eval_grid})",

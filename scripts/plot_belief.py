@@ -13,14 +13,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hydra import compose, initialize_config_dir  # noqa: E402
-from omegaconf import OmegaConf  # noqa: E402
-
-import rotlearn.config_schema  # noqa: E402,F401  (registers the config schema before composing)
-from rotlearn.artifacts import training_run_config  # noqa: E402
+from rotlearn.artifacts import checkpoint_file  # noqa: E402
 from rotlearn.belief_plots import POINTS, SOURCES, write_test_beliefs  # noqa: E402
+from rotlearn.cli import checkpoint_datamodule, script_options  # noqa: E402
 from rotlearn.errors import ConfigError  # noqa: E402
-from rotlearn.evaluate import resolve_data_config  # noqa: E402
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 #: This script's own options and their defaults (the other arguments are eval.py's Hydra overrides).
@@ -30,17 +26,7 @@ OPTIONS = {"ckpt_path": None, "n": 6, "source": "samples", "points": POINTS, "se
 
 def parse(argv: list[str]) -> tuple[dict, list[str]]:
     """``key=value`` arguments -> this script's options (checked) and the remaining Hydra overrides."""
-    options, overrides = dict(OPTIONS), []
-    for arg in argv:
-        key, sep, value = arg.partition("=")
-        if not sep:
-            raise ConfigError(f"argument {arg!r} is not key=value; options: {', '.join(OPTIONS)}, data=..., data.<key>=...")
-        if key in OPTIONS:
-            options[key] = value
-        else:
-            overrides.append(arg)
-    if options["ckpt_path"] is None:
-        raise ConfigError("ckpt_path is missing: give ckpt_path=<run>/checkpoints/last.ckpt")
+    options, overrides = script_options(argv, OPTIONS)
     for key in ("n", "points", "seed"):
         try:
             options[key] = int(options[key])
@@ -56,20 +42,11 @@ def parse(argv: list[str]) -> tuple[dict, list[str]]:
 
 
 def main(argv: list[str]) -> Path:
-    from rotlearn.data import build_datamodule
     from rotlearn.module import load_rotation_module
 
     options, overrides = parse(argv)
-    ckpt = Path(options["ckpt_path"])
-    if not ckpt.is_file():
-        raise ConfigError(f"ckpt_path={str(ckpt)!r} does not exist (give a .ckpt file of a training run)")
-    train_cfg = training_run_config(ckpt)
-    if not any(o.startswith("data=") for o in overrides) and train_cfg is not None and "data" in train_cfg:
-        overrides.append(f"data={train_cfg.data.name}")
-    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
-        cfg = compose(config_name="eval", overrides=[f"ckpt_path={ckpt}", *overrides])
-    kwargs = OmegaConf.to_container(resolve_data_config(cfg, overrides), resolve=True)
-    datamodule = build_datamodule(kwargs.pop("name"), **kwargs)
+    ckpt = checkpoint_file(options["ckpt_path"])
+    datamodule = checkpoint_datamodule(ckpt, overrides, CONF)
     module = load_rotation_module(ckpt, map_location=options["device"])
     if not module.rep.has_belief:
         raise ConfigError(f"the checkpoint's rep={module.hparams.rep!r} defines no belief to draw")
